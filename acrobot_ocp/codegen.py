@@ -1,0 +1,260 @@
+"""Code generation: the symbolic model becomes CasADi functions, NumPy callables and C.
+
+Three back ends are produced from the same sympy expressions:
+
+* **CasADi SX** :class:`casadi.Function` objects — the building blocks of the OCP graphs;
+* **NumPy** callables, vectorised over a batch ``(n, 4)`` of states, and scalar ``math``
+  callables for the single-state calls an ODE right-hand side makes;
+* optional **compiled C** through CasADi's code generator and the system C compiler, cached
+  on disk under a hash of the generated functions (which contain the parameter values), with
+  a silent fallback to the pure-Python back ends when no compiler is found.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import sympy as sp
+
+from .model import SymbolicModel, derive
+from .params import AcrobotParams
+
+__all__ = [
+    "FUNCTION_NAMES",
+    "ModelFunctions",
+    "cache_dir",
+    "compile_functions",
+    "generate",
+]
+
+#: The functions every back end provides, with their sympy sources in :class:`SymbolicModel`.
+FUNCTION_NAMES = ("f", "jac_f", "energy", "chi", "grad_S", "hess_S", "lam_f_zz")
+
+_CASADI_MATH = {
+    "sin": ca.sin,
+    "cos": ca.cos,
+    "tan": ca.tan,
+    "sqrt": ca.sqrt,
+    "exp": ca.exp,
+    "log": ca.log,
+    "Abs": ca.fabs,
+    "pi": np.pi,
+}
+
+
+def cache_dir() -> Path:
+    """Directory of the compiled-C cache (``$ACROBOT_OCP_CACHE`` or ``~/.cache/acrobot_ocp``)."""
+    env = os.environ.get("ACROBOT_OCP_CACHE")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "acrobot_ocp"
+
+
+def _sources(model: SymbolicModel) -> dict[str, tuple[sp.Matrix, bool]]:
+    """Expression and whether it takes the costate, per function name."""
+    return {
+        "f": (model.f, False),
+        "jac_f": (model.jac_f, False),
+        "energy": (sp.Matrix([model.E]), False),
+        "chi": (sp.Matrix([model.chi]), False),
+        "grad_S": (model.grad_S, False),
+        "hess_S": (model.hess_S, False),
+        "lam_f_zz": (model.lam_f_zz, True),
+    }
+
+
+@cache
+def _lambdified(name: str, module: str) -> tuple[Callable[..., list], tuple[int, int]]:
+    """Lambdify one model function, with the constants as trailing arguments (cached)."""
+    model = derive()
+    expr, with_lam = _sources(model)[name]
+    args = [*model.z, *(model.lam if with_lam else []), *model.constants]
+    flat = list(expr)
+    if module == "casadi":
+        fn = sp.lambdify(args, flat, modules=[_CASADI_MATH], cse=True)
+    else:
+        fn = sp.lambdify(args, flat, modules=module, cse=True)
+    # Column vectors come out as 1-D arrays, matrices as 2-D.
+    shape = (expr.shape[0],) if expr.shape[1] == 1 else expr.shape
+    return fn, shape
+
+
+def _constants(params: AcrobotParams) -> tuple[float, ...]:
+    return (params.c1, params.c2, params.c3, params.c4, params.c5, params.g, params.b1, params.b2)
+
+
+def _casadi_function(name: str, params: AcrobotParams) -> ca.Function:
+    fn, shape = _lambdified(name, "casadi")
+    z = ca.SX.sym("z", 4)
+    inputs = [z]
+    zs = [z[i] for i in range(4)]
+    if _sources(derive())[name][1]:
+        lam = ca.SX.sym("lam", 4)
+        inputs.append(lam)
+        zs += [lam[i] for i in range(4)]
+    flat = [ca.SX(e) if not isinstance(e, ca.SX) else e for e in fn(*zs, *_constants(params))]
+    # sympy flattens row-major, CasADi reshapes column-major: build transposed and transpose.
+    rows, cols = (shape[0], 1) if len(shape) == 1 else shape
+    out = ca.reshape(ca.vertcat(*flat), cols, rows).T
+    names = ["z", "lam"][: len(inputs)]
+    return ca.Function(name, inputs, [out], names, [name])
+
+
+def _numpy_function(name: str, params: AcrobotParams) -> Callable[..., np.ndarray]:
+    """Vectorised callable: ``z`` of shape ``(n, 4)`` gives ``(n, *shape)``."""
+    fn, shape = _lambdified(name, "numpy")
+    consts = _constants(params)
+
+    def evaluate(z: np.ndarray, lam: np.ndarray | None = None) -> np.ndarray:
+        cols = [z[:, i] for i in range(4)]
+        if lam is not None:
+            cols += [lam[:, i] for i in range(4)]
+        n = z.shape[0]
+        values = fn(*cols, *consts)
+        out = np.empty((n, len(values)))
+        for k, v in enumerate(values):
+            out[:, k] = v  # broadcasts the entries that are constant in z
+        return out.reshape((n, *shape))
+
+    return evaluate
+
+
+def _math_function(name: str, params: AcrobotParams) -> Callable[..., np.ndarray]:
+    """Scalar callable for one state (the ODE right-hand side): plain floats, no NumPy."""
+    fn, shape = _lambdified(name, "math")
+    consts = _constants(params)
+
+    def evaluate(z: Sequence[float], lam: Sequence[float] | None = None) -> np.ndarray:
+        args = [*z] if lam is None else [*z, *lam]
+        return np.array(fn(*args, *consts), dtype=float).reshape(shape)
+
+    return evaluate
+
+
+@dataclass(frozen=True)
+class ModelFunctions:
+    """The generated functions of one parameter set, per back end.
+
+    Attributes
+    ----------
+    casadi : dict of str to casadi.Function
+        SX functions ``f(z)``, ``jac_f(z)``, ``energy(z)``, ``chi(z)``, ``grad_S(z)``,
+        ``hess_S(z)``, ``lam_f_zz(z, lam)``; each accepts ``4 x n`` matrices (CasADi maps
+        over columns).
+    numpy : dict of str to callable
+        Batch callables on ``(n, 4)`` arrays.
+    math : dict of str to callable
+        Single-state callables returning arrays of the function's shape.
+    compiled : dict of str to casadi.Function or None
+        The same functions compiled to C and loaded with :func:`casadi.external`, when
+        requested and a compiler is available.
+    """
+
+    casadi: dict[str, ca.Function]
+    numpy: dict[str, Callable[..., np.ndarray]]
+    math: dict[str, Callable[..., np.ndarray]]
+    compiled: dict[str, ca.Function] | None = None
+
+
+def _compiler() -> str | None:
+    for cc in (os.environ.get("CC"), "gcc", "cc", "clang"):
+        if cc and shutil.which(cc):
+            return cc
+    return None
+
+
+def compile_functions(
+    functions: dict[str, ca.Function], *, directory: Path | None = None, tag: str = "acrobot"
+) -> dict[str, ca.Function] | None:
+    """Compile CasADi functions to one shared library, cached on disk by content hash.
+
+    Parameters
+    ----------
+    functions : dict of str to casadi.Function
+        The functions to compile (their serialisation, which contains the numeric
+        parameters, is the cache key together with the CasADi version).
+    directory : Path, optional
+        Cache directory; default :func:`cache_dir`.
+    tag : str
+        Prefix of the library name.
+
+    Returns
+    -------
+    dict of str to casadi.Function or None
+        External functions with the same names, or ``None`` (with a warning) when no C
+        compiler is available or compilation fails — callers then use the Python back ends.
+    """
+    cc = _compiler()
+    if cc is None:
+        warnings.warn("no C compiler found: using the pure-Python back ends", stacklevel=2)
+        return None
+    directory = Path(directory) if directory is not None else cache_dir()
+    digest = hashlib.sha256(ca.__version__.encode())
+    for name in sorted(functions):
+        digest.update(name.encode())
+        digest.update(functions[name].serialize().encode())
+    key = digest.hexdigest()[:16]
+    lib = directory / f"{tag}_{key}.so"
+    if not lib.exists():
+        directory.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=directory) as tmp:
+            gen = ca.CodeGenerator(f"{tag}_{key}.c", {"with_header": False})
+            for name in sorted(functions):
+                gen.add(functions[name])
+            gen.generate(tmp + os.sep)
+            tmp_lib = Path(tmp) / lib.name
+            result = subprocess.run(
+                [
+                    cc,
+                    "-O2",
+                    "-fPIC",
+                    "-shared",
+                    str(Path(tmp) / f"{tag}_{key}.c"),
+                    "-o",
+                    str(tmp_lib),
+                ],
+                capture_output=True,
+                text=True,
+                check=False,
+            )
+            if result.returncode != 0:
+                warnings.warn(
+                    f"C compilation failed ({cc}): {result.stderr.strip()[:200]}; "
+                    "using the pure-Python back ends",
+                    stacklevel=2,
+                )
+                return None
+            # Atomic: parallel workers compiling the same model must not see a half-written file.
+            os.replace(tmp_lib, lib)
+    return {name: ca.external(name, str(lib)) for name in functions}
+
+
+def generate(params: AcrobotParams, *, compiled: bool = False) -> ModelFunctions:
+    """Generate every back end of the model for one parameter set.
+
+    Parameters
+    ----------
+    params : AcrobotParams
+        The physical parameters (substituted as numbers into the generated code).
+    compiled : bool
+        Also compile the CasADi functions to C (cached on disk).
+    """
+    cas = {name: _casadi_function(name, params) for name in FUNCTION_NAMES}
+    return ModelFunctions(
+        casadi=cas,
+        numpy={name: _numpy_function(name, params) for name in FUNCTION_NAMES},
+        math={name: _math_function(name, params) for name in FUNCTION_NAMES},
+        compiled=compile_functions(cas) if compiled else None,
+    )

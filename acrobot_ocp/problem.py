@@ -1,0 +1,332 @@
+"""The swing-up problem: model, initial state, torque bound, target surface, solver settings.
+
+A :class:`Problem` is immutable input to every method (``simulate(problem)``,
+``solve_min_time(problem)``, ``verify(problem, ...)``). Problem files (``problems/*.toml``) and
+suite files are read by :func:`load_problem`, :func:`load_suite` and :func:`load_problems`;
+every key is checked and an error names the file and the key.
+"""
+
+from __future__ import annotations
+
+import ast
+import math
+import operator
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from .dynamics import Acrobot, ControlAffineModel, as_state, make_acrobot
+from .params import DEFAULT_MODEL, data_dir, read_toml
+
+__all__ = [
+    "PROBLEM_KEYS",
+    "SETTINGS_KEYS",
+    "Problem",
+    "load_problem",
+    "load_problems",
+    "load_suite",
+    "parse_number",
+]
+
+#: Keys allowed in each per-method settings table of a problem file. The methods document
+#: what each key means; a key not listed here is a typo and rejected when the file is read.
+SETTINGS_KEYS: dict[str, frozenset[str]] = {
+    "feedback": frozenset(
+        {
+            "max_time",
+            "max_switches",
+            "rtol",
+            "atol",
+            "on_B_tol",
+            "balance",
+            "Q",
+            "R",
+            "catch_level",
+            "law",
+            "max_step",
+        }
+    ),
+    "direct": frozenset(
+        {"N", "substeps", "integrator", "tf_max", "max_iter", "tol", "warm_start", "fallback"}
+    ),
+    "optimal": frozenset({"seed", "n_starts", "N_list", "tol", "max_arcs"}),
+}
+
+#: Top-level keys of a problem file.
+PROBLEM_KEYS = frozenset({"model", "z0", "beta", "eps", "delta", "name", "description"}) | set(
+    SETTINGS_KEYS
+)
+
+_BINARY = {
+    ast.Add: operator.add,
+    ast.Sub: operator.sub,
+    ast.Mult: operator.mul,
+    ast.Div: operator.truediv,
+    ast.Pow: operator.pow,
+}
+_UNARY = {ast.USub: operator.neg, ast.UAdd: operator.pos}
+_NAMES = {"pi": math.pi, "e": math.e, "tau": math.tau}
+
+
+def parse_number(value: object, *, what: str = "value") -> float:
+    """A number, or a string of arithmetic on numbers and ``pi`` (``"-pi/2"``, ``"3*pi/4"``).
+
+    The string is parsed, never evaluated as code: only numbers, ``pi``/``e``/``tau`` and
+    ``+ - * / **`` are accepted.
+    """
+    if isinstance(value, bool):
+        raise ValueError(f"{what} must be a number, got {value!r}")
+    if isinstance(value, (int, float)):
+        return float(value)
+    if not isinstance(value, str):
+        raise ValueError(f"{what} must be a number or an expression string, got {value!r}")
+
+    def ev(node: ast.AST) -> float:
+        if isinstance(node, ast.Expression):
+            return ev(node.body)
+        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)):
+            return float(node.value)
+        if isinstance(node, ast.Name) and node.id in _NAMES:
+            return _NAMES[node.id]
+        if isinstance(node, ast.BinOp) and type(node.op) in _BINARY:
+            return _BINARY[type(node.op)](ev(node.left), ev(node.right))
+        if isinstance(node, ast.UnaryOp) and type(node.op) in _UNARY:
+            return _UNARY[type(node.op)](ev(node.operand))
+        raise ValueError
+
+    try:
+        return float(ev(ast.parse(value.strip(), mode="eval")))
+    except (ValueError, SyntaxError, ZeroDivisionError, OverflowError):
+        raise ValueError(
+            f"{what} {value!r} is not a number or an arithmetic expression in pi"
+        ) from None
+
+
+def _positive(value: object, name: str) -> float:
+    x = parse_number(value, what=name)
+    if not math.isfinite(x) or x <= 0.0:
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+    return x
+
+
+@dataclass(frozen=True, eq=False)
+class Problem:
+    """A minimum-time swing-up problem.
+
+    Parameters
+    ----------
+    model : Acrobot or ControlAffineModel
+        The numeric model.
+    z0 : array_like, shape (nx,)
+        Initial state.
+    beta : float
+        Torque bound, N m: ``|u| <= beta``.
+    eps : float
+        The swing-up ends on the surface ``S(z) = Ehat(z) + eps = 0``, J; ``eps > 0`` and below
+        the energy range ``E_uu - E_dd`` of the acrobot.
+    delta : float
+        Kick of the global energy law on the equilibrium set ``B``, N m (``0 <= delta <= beta``).
+    name : str
+        Label used in tables and file names.
+    settings : mapping
+        Per-method settings tables (``feedback``, ``direct``, ``optimal``); see
+        :data:`SETTINGS_KEYS`.
+    """
+
+    model: ControlAffineModel
+    z0: np.ndarray
+    beta: float
+    eps: float = 0.1
+    delta: float = 0.01
+    name: str = "problem"
+    settings: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        z0 = as_state(self.z0, nx=self.model.nx, what="z0")
+        if z0.ndim != 1:
+            raise ValueError(f"z0 must be one state of shape ({self.model.nx},), got {z0.shape}")
+        z0 = z0.copy()
+        z0.setflags(write=False)
+        object.__setattr__(self, "z0", z0)
+        object.__setattr__(self, "beta", _positive(self.beta, "beta"))
+        object.__setattr__(self, "eps", _positive(self.eps, "eps"))
+        delta = parse_number(self.delta, what="delta")
+        if not math.isfinite(delta) or not 0.0 <= delta <= self.beta:
+            raise ValueError(f"delta must lie in [0, beta] = [0, {self.beta}], got {self.delta!r}")
+        object.__setattr__(self, "delta", delta)
+        if isinstance(self.model, Acrobot):
+            energies = self.model.equilibrium_energies()
+            gap = energies["E_uu"] - energies["E_dd"]
+            if self.eps >= gap:
+                raise ValueError(
+                    f"eps = {self.eps} must be smaller than the energy range E_uu - E_dd = "
+                    f"{gap:.6g} J: the surface Ehat = -eps would lie below the lowest energy"
+                )
+        unknown = sorted(set(self.settings) - set(SETTINGS_KEYS))
+        if unknown:
+            raise ValueError(
+                f"unknown settings section(s) {unknown}; allowed: {sorted(SETTINGS_KEYS)}"
+            )
+        for section, table in self.settings.items():
+            bad = sorted(set(table) - SETTINGS_KEYS[section])
+            if bad:
+                raise ValueError(
+                    f"unknown key(s) {bad} in [{section}]; "
+                    f"allowed: {sorted(SETTINGS_KEYS[section])}"
+                )
+        frozen = {k: MappingProxyType(dict(v)) for k, v in self.settings.items()}
+        object.__setattr__(self, "settings", MappingProxyType(frozen))
+
+    def section(self, method: str) -> Mapping[str, Any]:
+        """Settings table of one method (empty when the file has none)."""
+        return self.settings.get(method, MappingProxyType({}))
+
+    def terminal_function(self) -> ca.Function:
+        """CasADi ``z -> g(z)`` of the terminal constraint ``g(z) = 0`` (the surface ``S``)."""
+        return self.model.terminal_function(self.eps)
+
+    def S(self, z: object) -> np.ndarray | float:
+        """Terminal constraint value(s) at a state or a batch of states."""
+        arr = as_state(z, nx=self.model.nx)
+        fn = self.terminal_function()
+        out = np.array(fn(arr.T)).T
+        if arr.ndim == 1:
+            out = out.reshape(-1)
+            return float(out[0]) if out.size == 1 else out
+        return out[:, 0] if out.shape[1] == 1 else out
+
+    def replace(self, **changes: Any) -> Problem:
+        """A copy with some fields changed (validated again)."""
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-data description (model name and parameters, z0, beta, eps, delta, settings)."""
+        params = getattr(self.model, "params", None)
+        return {
+            "name": self.name,
+            "model": getattr(self.model, "name", type(self.model).__name__),
+            "model_params": params.to_dict() if params is not None else None,
+            "z0": self.z0.tolist(),
+            "beta": self.beta,
+            "eps": self.eps,
+            "delta": self.delta,
+            "settings": {k: dict(v) for k, v in self.settings.items()},
+        }
+
+
+def _problem_from_table(
+    table: Mapping[str, Any], *, origin: str, base: Path, default_name: str
+) -> Problem:
+    unknown = sorted(set(table) - PROBLEM_KEYS)
+    if unknown:
+        raise ValueError(f"{origin}: unknown key(s) {unknown}; allowed: {sorted(PROBLEM_KEYS)}")
+    for key in ("z0", "beta"):
+        if key not in table:
+            raise ValueError(f"{origin}: missing required key {key!r}")
+    model_ref = table.get("model", DEFAULT_MODEL)
+    if not isinstance(model_ref, str):
+        raise ValueError(f"{origin}: 'model' must be a preset name or a path, got {model_ref!r}")
+    if model_ref.endswith(".toml") and not Path(model_ref).is_absolute():
+        model_ref = str(base / model_ref)
+    z0_raw = table["z0"]
+    if not isinstance(z0_raw, list):
+        raise ValueError(f"{origin}: 'z0' must be a list of 4 numbers, got {z0_raw!r}")
+    settings = {k: table[k] for k in SETTINGS_KEYS if k in table}
+    for k, v in settings.items():
+        if not isinstance(v, Mapping):
+            raise ValueError(f"{origin}: [{k}] must be a table")
+    try:
+        z0 = [parse_number(v, what=f"z0[{i}]") for i, v in enumerate(z0_raw)]
+        return Problem(
+            model=make_acrobot(model_ref),
+            z0=np.array(z0),
+            beta=table["beta"],
+            eps=table.get("eps", 0.1),
+            delta=table.get("delta", 0.01),
+            name=str(table.get("name", default_name)),
+            settings=settings,
+            description=str(table.get("description", "")),
+        )
+    except ValueError as exc:
+        raise ValueError(f"{origin}: {exc}") from None
+
+
+def _resolve(path: str | Path) -> Path:
+    """A path as given, or a file name of the shipped ``problems/`` folder."""
+    p = Path(path)
+    if p.exists():
+        return p
+    shipped = data_dir("problems") / p.name
+    if not p.parent.parts and shipped.exists():
+        return shipped
+    raise FileNotFoundError(f"{p}: no such problem file")
+
+
+def load_problem(path: str | Path) -> Problem:
+    """Read one problem file (``problems/*.toml``).
+
+    Raises
+    ------
+    ValueError
+        Malformed TOML, unknown or missing keys, invalid values; the message names the file
+        and the key. A suite file is rejected here (use :func:`load_suite`).
+    """
+    path = _resolve(path)
+    table = read_toml(path)
+    if "cases" in table or "case" in table:
+        raise ValueError(f"{path}: is a suite file (has 'cases'); use load_suite / load_problems")
+    return _problem_from_table(table, origin=str(path), base=path.parent, default_name=path.stem)
+
+
+def load_suite(path: str | Path) -> list[Problem]:
+    """Read a suite file: ``cases = [paths]`` and/or inline ``[[case]]`` tables.
+
+    An optional ``[defaults]`` table gives keys shared by the inline cases.
+    """
+    path = _resolve(path)
+    table = read_toml(path)
+    unknown = sorted(set(table) - {"cases", "case", "defaults", "name", "description"})
+    if unknown:
+        raise ValueError(
+            f"{path}: unknown suite key(s) {unknown}; "
+            "allowed: cases, case, defaults, name, description"
+        )
+    if "cases" not in table and "case" not in table:
+        raise ValueError(f"{path}: a suite needs 'cases = [...]' or [[case]] tables")
+    problems: list[Problem] = []
+    for ref in table.get("cases", []):
+        if not isinstance(ref, str):
+            raise ValueError(f"{path}: entries of 'cases' must be file paths, got {ref!r}")
+        problems.append(load_problem(path.parent / ref))
+    defaults = table.get("defaults", {})
+    for i, case in enumerate(table.get("case", [])):
+        merged = {**defaults, **case}
+        problems.append(
+            _problem_from_table(
+                merged,
+                origin=f"{path} [[case]] #{i + 1}",
+                base=path.parent,
+                default_name=f"{path.stem}_{i + 1:02d}",
+            )
+        )
+    return problems
+
+
+def load_problems(paths: Iterable[str | Path]) -> list[Problem]:
+    """Read problem and suite files alike, in order."""
+    out: list[Problem] = []
+    for p in paths:
+        resolved = _resolve(p)
+        table = read_toml(resolved)
+        out.extend(
+            load_suite(resolved)
+            if ("cases" in table or "case" in table)
+            else [load_problem(resolved)]
+        )
+    return out
