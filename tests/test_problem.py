@@ -1,0 +1,222 @@
+"""Problems and problem files: shipped Table I cases, validation naming the key, parse_number."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from acrobot_ocp.dynamics import make_acrobot
+from acrobot_ocp.params import data_dir
+from acrobot_ocp.problem import (
+    PROBLEM_KEYS,
+    SETTINGS_KEYS,
+    Problem,
+    load_problem,
+    load_problems,
+    load_suite,
+    parse_number,
+)
+
+GOOD = 'model = "banavar_mahindrakar"\nz0 = ["pi", 0.0, 0.5, 0.5]\nbeta = 4.0\neps = 0.1\n'
+
+
+def _write(tmp_path, text: str, name: str = "p.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+# --------------------------------------------------------------------------------- parse_number
+@pytest.mark.parametrize(
+    ("text", "value"),
+    [
+        ("pi", math.pi),
+        ("-pi/2", -math.pi / 2),
+        ("3*pi/4", 3 * math.pi / 4),
+        (" 2*pi ", 2 * math.pi),
+        ("1.5e-3", 1.5e-3),
+        ("-(pi - 1)", 1 - math.pi),
+        ("2**-1", 0.5),
+        ("tau", 2 * math.pi),
+        (0.25, 0.25),
+        (3, 3.0),
+    ],
+)
+def test_parse_number_accepts(text, value):
+    assert parse_number(text) == pytest.approx(value, rel=1e-15)
+    assert isinstance(parse_number(text), float)
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "__import__('os')",
+        "__import__('os').system('true')",
+        "pi.real",
+        "abs(-1)",
+        "x",
+        "1/0",
+        "",
+        "[1, 2]",
+        "lambda: 1",
+        "10**10**10",
+        "pi if 1 else 2",
+    ],
+)
+def test_parse_number_rejects(text):
+    with pytest.raises(ValueError, match=r"z0\[1\] .* is not a number or an arithmetic expression"):
+        parse_number(text, what="z0[1]")
+
+
+@pytest.mark.parametrize("value", [True, None, [1.0], {"a": 1}])
+def test_parse_number_rejects_non_numbers(value):
+    with pytest.raises(ValueError, match="beta must be a number"):
+        parse_number(value, what="beta")
+
+
+# ------------------------------------------------------------------------------- shipped files
+def test_shipped_table1_cases():
+    problems = load_suite("table1.toml")
+    assert [p.name for p in problems] == ["table1_case1", "table1_case2", "table1_case3"]
+    want = [[math.pi, 0.0, 0.5, 0.5], [math.pi, 0.0, 0.0, 1.0], [math.pi, math.pi, 1.0, 1.0]]
+    for p, z0 in zip(problems, want, strict=True):
+        np.testing.assert_allclose(p.z0, z0, rtol=1e-15)
+        assert (p.beta, p.eps, p.delta) == (4.0, 0.1, 0.01)
+        assert p.model is make_acrobot("banavar_mahindrakar")
+    one = load_problem("table1_case1.toml")
+    np.testing.assert_array_equal(one.z0, problems[0].z0)
+    assert len(load_problems(["table1.toml", data_dir("problems") / "table1_case2.toml"])) == 4
+
+
+def test_problem_fields_and_helpers():
+    p = load_problem("table1_case1.toml")
+    assert not p.z0.flags.writeable
+    assert p.section("direct") == {}
+    assert p.S(p.z0) == pytest.approx(p.model.Ehat(p.z0) + 0.1, rel=1e-13)
+    batch = np.vstack([p.z0, np.zeros(4)])
+    np.testing.assert_allclose(p.S(batch), p.model.Ehat(batch) + 0.1, rtol=1e-13)
+    d = p.to_dict()
+    assert d["name"] == "table1_case1" and d["model"] == "banavar_mahindrakar"
+    assert d["model_params"]["m2"] == 2.0 and d["z0"] == p.z0.tolist()
+    q = p.replace(beta=2.0)
+    assert q.beta == 2.0 and p.beta == 4.0
+    with pytest.raises(ValueError, match="beta"):
+        p.replace(beta=-1.0)
+
+
+def test_settings_tables(tmp_path):
+    path = _write(tmp_path, GOOD + "[direct]\nN = 50\n[feedback]\nmax_time = 20.0\n")
+    p = load_problem(path)
+    assert p.section("direct")["N"] == 50 and p.section("feedback")["max_time"] == 20.0
+    with pytest.raises(TypeError):
+        p.section("direct")["N"] = 10  # type: ignore[index]
+    assert set(SETTINGS_KEYS) <= PROBLEM_KEYS
+
+
+def test_inline_suite_with_defaults_and_relative_model(tmp_path):
+    model = (data_dir("models") / "spong1995.toml").read_text()
+    _write(tmp_path, model, "my_model.toml")
+    suite = _write(
+        tmp_path,
+        '[defaults]\nbeta = 3.0\nmodel = "my_model.toml"\n'
+        '[[case]]\nz0 = ["pi", 0, 0, 0.1]\n'
+        '[[case]]\nz0 = ["pi/2", "-pi/4", 0, 0]\nbeta = 1.0\nname = "second"\n',
+        "suite.toml",
+    )
+    a, b = load_suite(suite)
+    assert a.name == "suite_01" and b.name == "second"
+    assert (a.beta, b.beta) == (3.0, 1.0)
+    assert a.model.params.m2 == 1.0 and a.model.params.I1 == 0.083
+    assert b.z0[1] == pytest.approx(-math.pi / 4)
+
+
+# ----------------------------------------------------------------------------------- bad files
+@pytest.mark.parametrize(
+    ("text", "pattern"),
+    [
+        (GOOD + "betta = 2.0\n", r"unknown key\(s\) \['betta'\]"),
+        (GOOD.replace('"pi", 0.0', '"pie", 0.0'), r"z0\[0\] 'pie' is not a number"),
+        (GOOD.replace('"pi", 0.0', "\"__import__('os')\", 0.0"), r"z0\[0\] .* is not a number"),
+        (GOOD.replace("beta = 4.0", "beta = 0.0"), r"beta must be a positive finite number"),
+        (GOOD.replace("beta = 4.0", "beta = -4.0"), r"beta must be a positive finite number"),
+        (GOOD.replace("eps = 0.1", "eps = 0.0"), r"eps must be a positive finite number"),
+        (GOOD.replace("eps = 0.1", "eps = -0.1"), r"eps must be a positive finite number"),
+        (GOOD.replace("eps = 0.1", "eps = 88.29"), r"eps = 88.29 must be smaller than .*E_dd"),
+        (GOOD.replace("eps = 0.1", "eps = 100.0"), r"eps = 100.0 must be smaller"),
+        (GOOD + "[direct]\nNN = 10\n", r"unknown key\(s\) \['NN'\] in \[direct\]"),
+        (GOOD + "[feedback]\nmax_tme = 1.0\n", r"unknown key\(s\) \['max_tme'\] in \[feedback\]"),
+        (GOOD + "[solver]\nN = 10\n", r"unknown key\(s\) \['solver'\]"),
+        (GOOD + "direct = 3\n", r"\[direct\] must be a table"),
+        (GOOD.replace("beta = 4.0\n", ""), r"missing required key 'beta'"),
+        (GOOD.replace('z0 = ["pi", 0.0, 0.5, 0.5]\n', ""), r"missing required key 'z0'"),
+        (GOOD.replace('["pi", 0.0, 0.5, 0.5]', '"pi"'), r"'z0' must be a list of 4 numbers"),
+        (GOOD.replace('["pi", 0.0, 0.5, 0.5]', '["pi", 0.0, 0.5]'), r"z0 must have shape \(4,\)"),
+        (GOOD.replace("0.5, 0.5]", '0.5, "1e999"]'), r"z0 contains non-finite"),
+        (GOOD + "delta = 5.0\n", r"delta must lie in \[0, beta\]"),
+        (GOOD.replace("banavar_mahindrakar", "nope"), r"unknown model preset 'nope'"),
+        (GOOD.replace('"banavar_mahindrakar"', "3"), r"'model' must be a preset name"),
+        ("z0 = [1, 2, 3, 4]\nbeta = [", r"malformed TOML"),
+    ],
+)
+def test_bad_problem_file_names_the_key(tmp_path, text, pattern):
+    path = _write(tmp_path, text)
+    with pytest.raises(ValueError, match=pattern) as info:
+        load_problem(path)
+    assert str(path) in str(info.value)  # and the file
+    assert "\n" not in str(info.value)  # one line
+
+
+def test_eps_limit_is_the_energy_range():
+    model = make_acrobot()
+    gap = model.E_uu - model.equilibrium_energies()["E_dd"]
+    assert gap == pytest.approx(88.29, rel=1e-14)
+    Problem(model, [math.pi, 0, 0, 0], beta=1.0, eps=0.999 * gap)
+    with pytest.raises(ValueError, match="must be smaller than the energy range"):
+        Problem(model, [math.pi, 0, 0, 0], beta=1.0, eps=gap)
+
+
+def test_problem_constructor_validation():
+    model = make_acrobot()
+    with pytest.raises(ValueError, match=r"z0 must be one state"):
+        Problem(model, np.zeros((2, 4)), beta=1.0)
+    with pytest.raises(ValueError, match=r"z0 contains non-finite"):
+        Problem(model, [np.nan, 0, 0, 0], beta=1.0)
+    with pytest.raises(ValueError, match=r"beta must be a positive finite number"):
+        Problem(model, np.zeros(4), beta=math.inf)
+    with pytest.raises(ValueError, match=r"unknown settings section\(s\) \['ipopt'\]"):
+        Problem(model, np.zeros(4), beta=1.0, settings={"ipopt": {}})
+    with pytest.raises(ValueError, match=r"unknown key\(s\) \['n'\] in \[direct\]"):
+        Problem(model, np.zeros(4), beta=1.0, settings={"direct": {"n": 3}})
+    # Scalars may be expression strings as in the files; z0 is an array (the files parse it).
+    p = Problem(model, [math.pi, -math.pi / 2, 0, 0], beta="2*pi", eps="1/10", delta=0)
+    assert p.beta == pytest.approx(2 * math.pi) and p.eps == pytest.approx(0.1)
+    assert p.delta == 0.0
+
+
+def test_suite_errors(tmp_path):
+    single = _write(tmp_path, GOOD, "single.toml")
+    with pytest.raises(
+        ValueError, match=r"unknown suite key\(s\) \['beta', 'eps', 'model', 'z0'\]"
+    ):
+        load_suite(single)
+    with pytest.raises(ValueError, match="a suite needs 'cases"):
+        load_suite(_write(tmp_path, 'name = "empty"\n', "empty.toml"))
+    suite = _write(tmp_path, 'cases = ["single.toml"]\n', "suite.toml")
+    with pytest.raises(ValueError, match="is a suite file"):
+        load_problem(suite)
+    with pytest.raises(ValueError, match=r"unknown suite key\(s\) \['casse'\]"):
+        load_suite(_write(tmp_path, 'casse = ["single.toml"]\n', "typo.toml"))
+    with pytest.raises(ValueError, match="entries of 'cases' must be file paths"):
+        load_suite(_write(tmp_path, "cases = [1]\n", "ints.toml"))
+    with pytest.raises(ValueError, match=r"\[\[case\]\] #2: unknown key\(s\) \['bta'\]"):
+        load_suite(
+            _write(
+                tmp_path, "[[case]]\nz0 = [0, 0, 0, 0]\nbeta = 1\n[[case]]\nbta = 1\n", "in.toml"
+            )
+        )
+    with pytest.raises(FileNotFoundError, match="no such problem file"):
+        load_problem(tmp_path / "missing.toml")
+    with pytest.raises(FileNotFoundError, match="no such problem file"):
+        load_suite("missing_suite.toml")
