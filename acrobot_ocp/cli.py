@@ -91,10 +91,147 @@ def _cmd_model(args: argparse.Namespace) -> int:
     return 0
 
 
+# -------------------------------------------------------------------------------- verify, table1
+def _pmp_solution(problem: Any, method: str) -> Any:
+    """The feedback trajectory, or the direct solution warm-started from it."""
+    from .simulate import simulate
+
+    trajectory = simulate(problem)
+    if method == "feedback":
+        return trajectory
+    from .ocp import solve_min_time
+
+    return solve_min_time(problem, guess=trajectory)
+
+
+def _add_verify(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "verify",
+        help="check Pontryagin's conditions (costate, H = -1, switching function) on a solution",
+        description="Simulate the energy law (or solve the direct OCP) for a problem and check "
+        "the necessary conditions of minimum time: lam(tf) from transversality and H(tf) = -1, "
+        "the costate by the state-transition matrix, H(t), lam4 at the switches (Theorem 4) "
+        "and the sign agreement u = -beta sign(lam4).",
+    )
+    p.add_argument("problem", help="problem TOML (path or a name in problems/)")
+    p.add_argument("--method", choices=("feedback", "direct"), default="feedback")
+    p.add_argument("--tol", type=float, default=1e-6, help="tolerance of the verdict")
+    p.add_argument("--json", metavar="FILE", help="write the report as JSON")
+    p.add_argument("--out", metavar="DIR", help="write the switching-function/H figure here")
+    p.add_argument(
+        "--strict", action="store_true", help="exit with status 1 when PMP is not satisfied"
+    )
+
+
+def _cmd_verify(args: argparse.Namespace) -> int:
+    from .pmp import verify
+    from .problem import load_problem
+
+    problem = load_problem(args.problem)
+    solution = _pmp_solution(problem, args.method)
+    report = verify(problem, solution, tol=args.tol)
+    print(
+        f"{problem.name}: z0 = {np.array2string(problem.z0, precision=6)}, beta = "
+        f"{problem.beta:g}, eps = {problem.eps:g}, method = {args.method}"
+    )
+    print(report.summary())
+    if args.json:
+        _write_json(
+            args.json,
+            {
+                "problem": problem.to_dict(),
+                args.method: {
+                    "tf": report.tf,
+                    "switch_times": report.switch_times,
+                    "pmp": report.to_dict(samples=False),
+                },
+            },
+        )
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        fig = report.plot()
+        path = out / f"{problem.name}_{args.method}_pmp.png"
+        fig.savefig(path, dpi=120)
+        print(f"figure: {path}")
+    return 1 if args.strict and not report.satisfied else 0
+
+
+#: The paper's own verdict in Table I ("does the switching function match?"), by case order.
+_PAPER_TABLE1 = ("Yes", "Yes", "No")
+
+
+def _add_table1(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "table1",
+        help="the paper's Table I (PMP check of the energy law) next to ours",
+        description="For each Table I case: simulate the energy law, verify the necessary "
+        "conditions, and print p (switches), tf, lam(tf), max |lam4(t_si)|/max |lam4|, the "
+        "range of H and our verdict beside the paper's own column (judged by eye there).",
+    )
+    p.add_argument("suite", nargs="?", default="table1.toml", help="suite (default table1.toml)")
+    p.add_argument("--tol", type=float, default=1e-6, help="tolerance of our verdict")
+    p.add_argument("--json", metavar="FILE", help="write the reports as JSON")
+
+
+def _cmd_table1(args: argparse.Namespace) -> int:
+    from tabulate import tabulate
+
+    from .pmp import verify
+    from .problem import load_problems
+
+    problems = load_problems([args.suite])
+    rows, data = [], []
+    for i, problem in enumerate(problems):
+        report = verify(problem, _pmp_solution(problem, "feedback"), tol=args.tol)
+        lam4 = np.abs(report.lam4_at_switches)
+        paper = _PAPER_TABLE1[i] if i < len(_PAPER_TABLE1) else "-"
+        rows.append(
+            [
+                problem.name,
+                "(" + ", ".join(f"{v:.4g}" for v in problem.z0) + ")",
+                report.n_switches,
+                f"{report.tf:.6f}",
+                "(" + ", ".join(f"{v:.4f}" for v in report.lam_tf) + ")",
+                f"{lam4.max():.3g}" if lam4.size else "-",
+                f"[{report.H_range[0]:.4g}, {report.H_range[1]:.4g}]",
+                f"{100 * report.sign_agreement:.2f}",
+                "Yes" if report.satisfied else "No",
+                paper,
+            ]
+        )
+        data.append(
+            {"problem": problem.to_dict(), "paper": paper, "pmp": report.to_dict(samples=False)}
+        )
+    headers = [
+        "case",
+        "z0",
+        "p",
+        "tf (s)",
+        "lam(tf)",
+        "max|lam4(t_si)|/max|lam4|",
+        "H range",
+        "sign agr. %",
+        f"ours (tol {args.tol:g})",
+        "paper",
+    ]
+    print("Table I of Banavar & Mahindrakar: is the energy law's switching time-optimal (PMP)?")
+    print(tabulate(rows, headers=headers, tablefmt="github"))
+    print(
+        "ours: every normalised PMP residual (|H + 1|, lam4 at switches, sign disagreement, "
+        "terminal) <= tol; paper: judged by eye."
+    )
+    if args.json:
+        _write_json(args.json, {"table1": data})
+    return 0
+
+
 _VERBS: list[
     tuple[str, Callable[[argparse._SubParsersAction], None], Callable[[argparse.Namespace], int]]
 ] = [
     ("model", _add_model, _cmd_model),
+    ("verify", _add_verify, _cmd_verify),
+    ("table1", _add_table1, _cmd_table1),
 ]
 
 
