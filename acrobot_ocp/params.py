@@ -51,6 +51,8 @@ def read_toml(path: str | Path) -> dict[str, Any]:
             return tomllib.load(fh)
     except FileNotFoundError:
         raise FileNotFoundError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise ValueError(f"{path}: is a directory, not a TOML file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{path}: malformed TOML: {exc}") from None
 
@@ -210,7 +212,8 @@ def load_model(name_or_path: str | Path | None = None) -> AcrobotParams:
     if name_or_path is None:
         name_or_path = DEFAULT_MODEL
     candidate = Path(name_or_path)
-    if candidate.suffix == ".toml" or candidate.exists():
+    # is_file, not exists: a folder named like a preset (or "models") must not shadow it.
+    if candidate.suffix == ".toml" or candidate.is_file():
         path = candidate
     else:
         path = data_dir("models") / f"{name_or_path}.toml"

@@ -83,6 +83,14 @@ def test_malformed_model_file_is_one_line_error(tmp_path):
     assert "malformed TOML" in proc.stderr and "Traceback" not in proc.stderr
 
 
+def test_directory_argument_is_one_line_error(tmp_path):
+    folder = tmp_path / "folder.toml"
+    folder.mkdir()
+    proc = _run("model", str(folder))
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip().endswith("is a directory, not a TOML file")
+
+
 def test_main_in_process(tmp_path, capsys):
     out_json = tmp_path / "sub" / "model.json"
     assert main(["model", "gymnasium_book", "--json", str(out_json)]) == 0

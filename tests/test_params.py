@@ -180,3 +180,16 @@ def test_invalid_value_in_file_names_file_and_field(tmp_path):
     path.write_text("m1 = -1\nm2 = 1\nl1 = 1\nl2 = 1\nlc1 = 0.5\nlc2 = 0.5\nI1 = 0.1\nI2 = 0.1\n")
     with pytest.raises(ValueError, match=r"neg\.toml: model parameter 'm1' must be positive"):
         load_model(path)
+
+
+def test_directories_are_not_model_files(tmp_path, monkeypatch):
+    # A folder named like a preset in the working directory must not shadow the preset.
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "spong1995").mkdir()
+    assert load_model("spong1995").I2 == 0.33
+    (tmp_path / "models").mkdir()
+    with pytest.raises(ValueError, match="unknown model preset 'models'"):
+        load_model("models")
+    (tmp_path / "odd.toml").mkdir()
+    with pytest.raises(ValueError, match=r"odd\.toml: is a directory, not a TOML file"):
+        load_model("odd.toml")
