@@ -108,6 +108,10 @@ class Acrobot:
         arr = as_state(z)
         if arr.ndim == 1:
             lam_arr = None if lam is None else as_state(lam, what="costate lam")
+            if lam_arr is not None and lam_arr.ndim != 1:
+                raise ValueError(
+                    f"costate lam must have shape (4,) for one state, got {lam_arr.shape}"
+                )
             return self.functions.math[name](arr, lam_arr)
         lam_arr = (
             None if lam is None else np.broadcast_to(as_state(lam, what="costate lam"), arr.shape)

@@ -174,6 +174,8 @@ class Problem:
                 f"unknown settings section(s) {unknown}; allowed: {sorted(SETTINGS_KEYS)}"
             )
         for section, table in self.settings.items():
+            if not isinstance(table, Mapping):
+                raise ValueError(f"settings [{section}] must be a table, got {table!r}")
             bad = sorted(set(table) - SETTINGS_KEYS[section])
             if bad:
                 raise ValueError(

@@ -243,6 +243,8 @@ def test_non_numeric_state_and_bad_costate(acro):
         acro.f(["a", "b", "c", "d"])
     with pytest.raises(ValueError, match=r"costate lam must have shape"):
         acro.lam_f_zz(np.zeros(4), np.zeros(3))
+    with pytest.raises(ValueError, match=r"costate lam must have shape \(4,\) for one state"):
+        acro.lam_f_zz(np.zeros(4), np.zeros((2, 4)))
     with pytest.raises(ValueError, match=r"costate lam contains non-finite"):
         acro.lam_f_zz(np.zeros((2, 4)), [np.nan, 0, 0, 0])
 

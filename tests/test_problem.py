@@ -190,6 +190,8 @@ def test_problem_constructor_validation():
     with pytest.raises(ValueError, match=r"unknown key\(s\) \['n'\] in \[direct\]"):
         Problem(model, np.zeros(4), beta=1.0, settings={"direct": {"n": 3}})
     # Scalars may be expression strings as in the files; z0 is an array (the files parse it).
+    with pytest.raises(ValueError, match=r"settings \[direct\] must be a table"):
+        Problem(model, np.zeros(4), beta=1.0, settings={"direct": 3})
     p = Problem(model, [math.pi, -math.pi / 2, 0, 0], beta="2*pi", eps="1/10", delta=0)
     assert p.beta == pytest.approx(2 * math.pi) and p.eps == pytest.approx(0.1)
     assert p.delta == 0.0
