@@ -226,10 +226,81 @@ def _cmd_table1(args: argparse.Namespace) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------------------- sweep
+def _add_sweep(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "sweep",
+        help="run a grid or random sweep over z0 and beta (serial, processes or dask)",
+        description="Evaluate every point of a sweep spec (TOML: model, eps, beta, z0 and a "
+        "[grid] or [random] table) and append one row per finished point to OUT/results.csv. "
+        "Rerunning the same command resumes: points already in the table are skipped.",
+    )
+    p.add_argument("spec", help="sweep spec TOML (see sweeps/*.toml)")
+    p.add_argument("--backend", choices=("serial", "processes", "dask"), default="serial")
+    p.add_argument(
+        "--scheduler", metavar="ADDRESS", help="dask scheduler address (default: a LocalCluster)"
+    )
+    p.add_argument("--workers", type=int, metavar="N", help="worker processes (default: all cores)")
+    p.add_argument("--out", metavar="DIR", help="output folder (default: results/<spec name>)")
+    p.add_argument("--figures", action="store_true", help="also write the sweep's figures to DIR")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import load_sweep_spec, run_sweep
+
+    spec = load_sweep_spec(args.spec)
+    out = Path(args.out) if args.out else Path("results") / spec.name
+    try:
+        result = run_sweep(
+            spec,
+            out,
+            backend=args.backend,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            progress=not args.no_progress,
+        )
+    except ImportError as exc:
+        print(f"acrobot-ocp sweep: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"{spec.name}: {result.status}: {result.message}")
+    print(
+        f"backend {result.backend}, {result.n_computed} point(s) in {result.elapsed:.1f} s"
+        + (
+            f" ({60.0 * result.n_computed / result.elapsed:.1f} points/min)"
+            if result.n_computed and result.elapsed > 0
+            else ""
+        )
+    )
+    for name in ("gap_percent", "tf_feedback", "tf_optimal"):
+        if name in result.header and result.records:
+            values = np.asarray(result.column(name), dtype=float)
+            ok = values[np.isfinite(values)]
+            if ok.size:
+                print(
+                    f"  {name}: min {ok.min():.6g}, median {np.median(ok):.6g}, "
+                    f"max {ok.max():.6g} ({ok.size} points)"
+                )
+    if args.figures and result.records:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        for kind in ("heatmap", "gap_vs_beta", "switches"):
+            value = "gap_percent" if "gap_percent" in result.header else "tf_feedback"
+            try:
+                fig = result.plot(kind, value=value)
+            except ValueError:  # e.g. no two swept state components for a heatmap
+                continue
+            fig.savefig(out / f"{kind}.png", dpi=120)
+            print(f"  wrote {out / f'{kind}.png'}")
+    return 0 if result.status == "complete" else 1
+
+
 _VERBS: list[
     tuple[str, Callable[[argparse._SubParsersAction], None], Callable[[argparse.Namespace], int]]
 ] = [
     ("model", _add_model, _cmd_model),
+    ("sweep", _add_sweep, _cmd_sweep),
     ("verify", _add_verify, _cmd_verify),
     ("table1", _add_table1, _cmd_table1),
 ]

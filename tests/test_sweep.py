@@ -1,0 +1,359 @@
+"""The sweep engine: specs, resume after a kill, identical numbers on every back end."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from acrobot_ocp import cli
+from acrobot_ocp.sweep import (
+    FEEDBACK_COLUMNS,
+    SweepResult,
+    load_results,
+    load_sweep_spec,
+    point_problem,
+    run_sweep,
+    sweep_spec_from_dict,
+)
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def spec16(**changes):
+    """A 4 x 4 grid of (z1, z3) around the hanging position, feedback only (cheap)."""
+    table = {
+        "name": "s16",
+        "model": "banavar_mahindrakar",
+        "eps": 0.1,
+        "beta": 4.0,
+        "z0": ["pi", 0.0, 0.0, 0.5],
+        "evaluate": "feedback",
+        "grid": {
+            "z1": {"start": "pi - 0.4", "stop": "pi + 0.4", "num": 4},
+            "z3": [-0.6, -0.2, 0.2, 0.6],
+        },
+    }
+    table.update(changes)
+    return table
+
+
+def energy_point(point):
+    """A cheap point function: the energy and S of z0 (no simulation)."""
+    problem = point_problem(point)
+    return {
+        "name": point["name"],
+        "E0": float(problem.model.energy(problem.z0)),
+        "S0": float(problem.S(problem.z0)),
+        "beta": problem.beta,
+        "status": "ok",
+    }
+
+
+CALLS: list[int] = []
+
+
+class Killed(BaseException):
+    """Stands for a kill: not an ``Exception``, so the engine does not turn it into data."""
+
+
+def counting_point(point):
+    CALLS.append(point["index"])
+    if KILL_AFTER[0] is not None and len(CALLS) > KILL_AFTER[0]:
+        raise Killed
+    return energy_point(point)
+
+
+KILL_AFTER: list[int | None] = [None]
+
+
+def _rows(path: Path) -> list[list[str]]:
+    with path.open(newline="") as fh:
+        return list(csv.reader(fh))
+
+
+# -------------------------------------------------------------------------------------- specs
+def test_grid_points_are_deterministic_and_ordered():
+    spec = sweep_spec_from_dict(spec16())
+    assert len(spec) == 16
+    assert spec.kind == "grid" and spec.varying == ("z1", "z3")
+    z = np.array([p["z0"] for p in spec.points])
+    # z1 is the slow axis, z3 the fast one; linspace end points exact.
+    np.testing.assert_allclose(z[:4, 0], math.pi - 0.4, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(z[:4, 2], [-0.6, -0.2, 0.2, 0.6])
+    np.testing.assert_allclose(z[-1, 0], math.pi + 0.4, rtol=0, atol=1e-15)
+    assert np.all(z[:, 1] == 0.0) and np.all(z[:, 3] == 0.5)
+    again = sweep_spec_from_dict(spec16())
+    assert [p["id"] for p in spec.points] == [p["id"] for p in again.points]
+    assert [p["index"] for p in spec.points] == list(range(16))
+    assert len({p["id"] for p in spec.points}) == 16
+    # The id hashes the inputs: another eps gives other ids at the same indices.
+    other = sweep_spec_from_dict(spec16(eps=0.2))
+    assert all(a["id"] != b["id"] for a, b in zip(spec.points, other.points, strict=True))
+    assert all(a["id"][:5] == b["id"][:5] for a, b in zip(spec.points, other.points, strict=True))
+
+
+def test_random_points_reproducible_and_in_range():
+    table = spec16(
+        grid=None,
+        random={"n": 12, "seed": 3, "z1": {"low": "pi - 0.5", "high": "pi + 0.5"}, "z4": [-1, 1]},
+        beta=[3.0, 5.0],
+    )
+    del table["grid"]
+    spec = sweep_spec_from_dict(table)
+    assert spec.kind == "random" and len(spec) == 24  # 12 states x 2 beta
+    z = np.array([p["z0"] for p in spec.points])
+    beta = np.array([p["beta"] for p in spec.points])
+    assert np.all(np.abs(z[:, 0] - math.pi) <= 0.5) and np.all(np.abs(z[:, 3]) <= 1.0)
+    np.testing.assert_array_equal(beta, [3.0, 5.0] * 12)
+    np.testing.assert_array_equal(z[0::2], z[1::2])  # each state at both bounds
+    same = sweep_spec_from_dict(table)
+    assert [p["id"] for p in same.points] == [p["id"] for p in spec.points]
+    table["random"]["seed"] = 4
+    assert sweep_spec_from_dict(table).points[0]["z0"] != spec.points[0]["z0"]
+
+
+@pytest.mark.parametrize(
+    ("changes", "match"),
+    [
+        ({"colour": "red"}, r"unknown key\(s\) \['colour'\]"),
+        ({"grid": {"z5": [1.0]}}, r"unknown key\(s\) \['z5'\] in \[grid\]"),
+        ({"grid": {"z1": {"start": 0, "stop": 1, "num": 0}}}, r"grid.z1: empty range, num = 0"),
+        ({"grid": {"z1": {"start": 1, "stop": 0, "num": 3}}}, r"grid.z1: empty range, start"),
+        ({"grid": {"z1": []}}, r"grid.z1: empty list"),
+        ({"grid": {"z1": {"start": 0, "stop": 1, "n": 3}}}, r"grid.z1: unknown key\(s\) \['n'\]"),
+        ({"beta": -4.0}, r"beta: beta must be positive, got -4.0"),
+        ({"beta": 0.0}, r"beta: beta must be positive, got 0.0"),
+        ({"beta": {"start": -1, "stop": 2, "num": 4}}, r"beta: beta must be positive"),
+        ({"grid": {"beta": [1.0, -2.0]}}, r"grid.beta: beta must be positive, got -2.0"),
+        ({"eps": -0.1}, r"eps must be positive"),
+        ({"eps": 100.0}, r"eps = 100.0 must be smaller than the energy range"),
+        ({"z0": [1, 2, 3]}, r"z0 must be a list of 4 numbers"),
+        ({"z0": ["pie", 0, 0, 0]}, r"z0\[0\] 'pie' is not a number"),
+        ({"direct": {"NN": 100}}, r"unknown key\(s\) \['NN'\] in \[direct\]"),
+        ({"evaluate": "magic"}, r"evaluate = 'magic' is not one of"),
+        ({"model": "no_such_model"}, r"model: unknown model preset 'no_such_model'"),
+        ({"random": {"n": 0, "z1": [0, 1]}}, r"give either \[grid\] or \[random\], not both"),
+    ],
+)
+def test_malformed_spec_fails_before_work(tmp_path, changes, match):
+    table = spec16(**changes)
+    with pytest.raises(ValueError, match=match) as err:
+        sweep_spec_from_dict(table)
+    assert "\n" not in str(err.value)
+    CALLS.clear()
+    with pytest.raises(ValueError, match=match):
+        run_sweep(table, tmp_path / "out", point_fn=counting_point, progress=False)
+    assert CALLS == [] and not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    ("random", "match"),
+    [
+        ({"n": 0, "z1": [0, 1]}, r"random.n = 0: empty sample"),
+        ({"n": 5, "z1": {"low": 1, "high": 0}}, r"random.z1: empty range, low = 1.0 > high = 0.0"),
+        ({"n": 5, "beta": [-1, 2]}, r"random.beta: beta must be positive"),
+        ({"n": 5, "seed": 0}, r"\[random\] names no component"),
+        ({"n": 5, "z1": [0, 1], "size": 3}, r"unknown key\(s\) \['size'\] in \[random\]"),
+    ],
+)
+def test_malformed_random_spec(random, match):
+    table = spec16(random=random)
+    del table["grid"]
+    with pytest.raises(ValueError, match=match):
+        sweep_spec_from_dict(table)
+
+
+def test_malformed_toml_and_cli_error(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('model = "banavar_mahindrakar"\nbeta = [1.0,\n')
+    with pytest.raises(ValueError, match=r"bad.toml: malformed TOML"):
+        load_sweep_spec(bad)
+    neg = tmp_path / "neg.toml"
+    neg.write_text('z0 = ["pi", 0, 0, 0]\nbeta = -1\n[grid]\nz1 = [3.0, 3.1]\n')
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(neg), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("acrobot-ocp sweep: error:") and "beta must be positive" in err
+    assert len(err.splitlines()) == 1
+    assert not out.exists()
+    assert cli.main(["sweep", str(tmp_path / "missing.toml")]) == 2
+
+
+def test_shipped_specs_are_valid():
+    specs = sorted((REPO / "sweeps").glob("*.toml"))
+    assert specs, "no example specs in sweeps/"
+    for path in specs:
+        spec = load_sweep_spec(path)
+        assert len(spec) >= 1
+
+
+# ------------------------------------------------------------------------------------- resume
+def test_kill_midway_then_resume_recomputes_only_missing(tmp_path):
+    out = tmp_path / "out"
+    CALLS.clear()
+    KILL_AFTER[0] = 6
+    try:
+        with pytest.raises(Killed):
+            run_sweep(spec16(), out, point_fn=counting_point, progress=False)
+    finally:
+        KILL_AFTER[0] = None
+    rows = _rows(out / "results.csv")
+    assert len(rows) == 1 + 6  # header + the six points that finished
+    CALLS.clear()
+    res = run_sweep(spec16(), out, point_fn=counting_point, progress=False)
+    assert sorted(CALLS) == list(range(6, 16))  # only the missing ten
+    assert res.status == "complete" and res.n_computed == 10 and res.n_resumed == 6
+    # Nothing lost, nothing twice, and the same numbers as one uninterrupted run.
+    clean = run_sweep(spec16(), tmp_path / "clean", point_fn=energy_point, progress=False)
+    assert res.records == clean.records
+    CALLS.clear()
+    again = run_sweep(spec16(), out, point_fn=counting_point, progress=False)
+    assert CALLS == [] and again.n_computed == 0 and again.records == clean.records
+
+
+def test_half_written_last_line_is_discarded(tmp_path):
+    out = tmp_path / "out"
+    full = run_sweep(spec16(), out, point_fn=energy_point, progress=False)
+    path = out / "results.csv"
+    lines = path.read_text().splitlines(keepends=True)
+    # Drop the last three rows and leave half of the next one, as a kill mid-write would.
+    keep = lines[:-3]
+    path.write_text("".join(keep) + lines[-3][: len(lines[-3]) // 2])
+    CALLS.clear()
+    res = run_sweep(spec16(), out, point_fn=counting_point, progress=False)
+    assert len(CALLS) == 3
+    assert res.records == full.records
+    assert path.read_text().count("\n") == 17 and path.read_text().endswith("\n")
+
+
+def test_results_of_another_sweep_are_refused(tmp_path):
+    out = tmp_path / "out"
+    run_sweep(spec16(), out, point_fn=energy_point, progress=False)
+    CALLS.clear()
+    with pytest.raises(ValueError, match=r"not in this spec.*use another --out"):
+        run_sweep(spec16(eps=0.2), out, point_fn=counting_point, progress=False)
+    with pytest.raises(ValueError, match=r"has columns .* another sweep"):
+        run_sweep(spec16(), out, progress=False)  # feedback columns, not energy_point's
+    assert CALLS == []
+
+
+def test_failing_point_is_data(tmp_path):
+    def flaky(point):
+        if point["index"] == 5:
+            raise RuntimeError("solver\nexploded")
+        return energy_point(point)
+
+    res = run_sweep(spec16(), tmp_path, point_fn=flaky, progress=False)
+    assert res.status == "complete" and "1 point(s) raised an error" in res.message
+    rec = res.records[5]
+    assert rec["status"] == "error" and rec["message"] == "RuntimeError: solver exploded"
+    assert math.isnan(rec["E0"])
+    assert all(r["status"] == "ok" for i, r in enumerate(res.records) if i != 5)
+
+
+def test_kill_subprocess_then_resume(tmp_path):
+    """A real SIGKILL of ``acrobot-ocp sweep`` midway; the restart computes only the rest."""
+    spec_path = tmp_path / "s16.toml"
+    spec_path.write_text(
+        'name = "s16"\nz0 = ["pi", 0.0, 0.0, 0.5]\nbeta = 4.0\nevaluate = "feedback"\n'
+        '[grid]\nz1 = {start = "pi - 0.4", stop = "pi + 0.4", num = 4}\n'
+        "z3 = [-0.6, -0.2, 0.2, 0.6]\n"
+    )
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "acrobot_ocp.cli", "sweep", str(spec_path), "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    path = out / "results.csv"
+    deadline = time.monotonic() + 120
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            if path.exists() and path.read_text().count("\n") >= 1 + 4:
+                break
+            time.sleep(0.02)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    before = path.read_text()
+    done = before.count("\n") - 1
+    assert 4 <= done < 16, f"the kill came too late ({done} rows)"
+    res = run_sweep(load_sweep_spec(spec_path), out, progress=False)
+    assert res.status == "complete" and len(res.records) == 16
+    assert res.n_resumed == done and res.n_computed == 16 - done
+    ids = [r["point_id"] for r in res.records]
+    assert len(set(ids)) == 16
+    assert path.read_text().startswith(before.rsplit("\n", 1)[0])  # old rows kept as written
+    assert all(r["status"] == "reached_surface" for r in res.records)
+
+
+# ----------------------------------------------------------------------------------- backends
+def test_identical_numbers_on_every_backend(tmp_path):
+    """16 points: serial, a process pool of 2 and a Dask LocalCluster of 2 worker processes."""
+    pytest.importorskip("dask.distributed")
+    spec = sweep_spec_from_dict(spec16())
+    results = {
+        backend: run_sweep(spec, tmp_path / backend, backend=backend, workers=2, progress=False)
+        for backend in ("serial", "processes", "dask")
+    }
+    base = results["serial"]
+    assert base.status == "complete" and len(base.records) == 16
+    assert base.header == ("point_id", "index", *FEEDBACK_COLUMNS)
+    tf = base.column("tf_feedback")
+    assert np.all(np.isfinite(tf)) and np.all((tf > 1.0) & (tf < 20.0))
+    assert np.all(base.column("switches_feedback") >= 1)
+    for backend, res in results.items():
+        assert res.backend == backend and res.status == "complete"
+        assert res.records == base.records, backend  # bit for bit, sorted by point id
+        # The files differ only in row order (completion order).
+        assert sorted(_rows(res.path)) == sorted(_rows(base.path)), backend
+    # The table read back from disk is the same as the run's.
+    assert load_results(tmp_path / "dask").records == base.records
+
+
+# ------------------------------------------------------------------------------------- result
+def test_result_object_round_trip_and_plots(tmp_path):
+    res = run_sweep(spec16(), tmp_path, point_fn=energy_point, progress=False)
+    assert isinstance(res, SweepResult)
+    data = json.loads(json.dumps(res.to_dict()))
+    assert data["status"] == "complete" and data["n_points"] == 16
+    assert len(data["records"]) == 16 and data["records"][3]["index"] == 3
+    E0 = res.column("E0")
+    assert E0.shape == (16,) and E0.dtype == float
+    # E0 at rest-free z0 equals the model's energy to the last bit (repr round trip).
+    p = point_problem(res.spec.points[7])
+    assert E0[7] == float(p.model.energy(p.z0))
+    with pytest.raises(KeyError, match="no column 'nope'"):
+        res.column("nope")
+    fig = res.plot("heatmap", value="E0")
+    assert fig.axes and fig.axes[0].get_xlabel().startswith("z1")
+    fig2 = res.plot("gap_vs_beta", value="E0")
+    assert fig2.axes
+    assert res.plot(value="E0") is not None
+    with pytest.raises(ValueError, match="kind must be"):
+        res.plot("pie")
+
+
+def test_cli_sweep_runs_and_resumes(tmp_path, capsys):
+    spec_path = tmp_path / "small.toml"
+    spec_path.write_text(
+        'name = "small"\nz0 = ["pi", 0.0, 0.0, 0.5]\nbeta = [3.0, 5.0]\nevaluate = "feedback"\n'
+    )
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(spec_path), "--out", str(out), "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert "2/2 points" in text and str(out / "results.csv") in text
+    assert cli.main(["sweep", str(spec_path), "--out", str(out), "--no-progress"]) == 0
+    assert "0 computed by this run, 2 resumed" in capsys.readouterr().out
+    assert cli.main(["sweep", str(spec_path), "--backend", "serial", "--scheduler", "x"]) == 2
+    assert os.path.exists(out / "sweep.json")
