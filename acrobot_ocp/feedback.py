@@ -196,14 +196,24 @@ class LQRBalance:
     R : float
         Control weight, positive.
     catch_level : float
-        The LQR takes over when ``x^T P x < catch_level`` (``x`` the state with wrapped angles).
+        The LQR takes over when ``x^T P x < catch_level`` (``x`` the state with wrapped angles)
+        and its control is not saturated there, ``|K x| < beta``.
     hold_time : float
         How long the balance phase is simulated after the catch, s.
+
+    Notes
+    -----
+    The defaults were chosen on the paper's model with ``beta = 4``: the saturated LQR
+    (gains ``|K| ~ 600``) has a small region of attraction, and the coast on ``Ehat = -eps``
+    comes near upright only rarely. With ``Q = diag(10, 10, 1, 1)``, ``R = 1`` and level 10
+    the three Table I cases are caught (after long coasts) and balanced; larger levels (100)
+    catch earlier but lose the acrobot. The level is not a certificate: inside the ellipsoid
+    ``x^T P x < beta^2 / (K P^-1 K^T)`` (about 0.9 here) the linear loop never saturates.
     """
 
     Q: object = (10.0, 10.0, 1.0, 1.0)
     R: float = 1.0
-    catch_level: float = 5.0
+    catch_level: float = 10.0
     hold_time: float = 5.0
 
     def __post_init__(self) -> None:
@@ -264,9 +274,20 @@ class LQRDesign:
         out = np.clip(-(wrap_angles(z) @ self.K), -beta, beta)
         return float(out) if np.ndim(out) == 0 else out
 
-    def inside(self, z: object) -> bool | np.ndarray:
-        """Whether the state lies in the catch region."""
-        return self.cost_to_go(z) < self.catch_level
+    def inside(self, z: object, beta: float) -> bool | np.ndarray:
+        """Whether the state lies in the catch region: ``x^T P x < level`` and ``|K x| < beta``."""
+        unsat = np.abs(wrap_angles(z) @ self.K) < beta
+        out = (self.cost_to_go(z) < self.catch_level) & unsat
+        return bool(out) if np.ndim(out) == 0 else out
+
+    def linear_level(self, beta: float) -> float:
+        """Largest level whose ellipsoid ``x^T P x < c`` lies where ``|K x| <= beta``.
+
+        Notes
+        -----
+        ``c = beta^2 / (K P^-1 K^T)``.
+        """
+        return float(beta**2 / (self.K @ np.linalg.solve(self.P, self.K)))
 
     def to_dict(self) -> dict:
         return {
@@ -281,7 +302,7 @@ class LQRDesign:
 
 
 def lqr_design(
-    model: Acrobot, Q: object = (10.0, 10.0, 1.0, 1.0), R: float = 1.0, *, catch_level: float = 5.0
+    model: Acrobot, Q: object = (10.0, 10.0, 1.0, 1.0), R: float = 1.0, *, catch_level: float = 10.0
 ) -> LQRDesign:
     """Design the balance LQR on the linearisation at the upright equilibrium ``z = 0``.
 

@@ -491,7 +491,8 @@ def simulate(
         entered, then balance with the saturated LQR for ``hold_time``. ``True`` uses
         :class:`LQRBalance` with ``Q``/``R``/``catch_level`` from the settings.
     max_time : float
-        Simulated time limit, s (default 100).
+        Simulated time limit, s (default 100; 300 with ``balance``, since the coast until the
+        state enters the catch region can take minutes).
     max_switches : int
         Largest number of sign switches of the energy law (default 10000).
     rtol, atol : float
@@ -531,7 +532,8 @@ def simulate(
     lqr_opts = _resolve_balance(balance, settings)
     rtol_v = _option("rtol", rtol, settings, 1e-12)
     atol_v = _option("atol", atol, settings, 1e-12)
-    max_time_v = _option("max_time", max_time, settings, 100.0)
+    # The coast to the LQR catch can be long (Table I: up to ~170 s), hence a larger default.
+    max_time_v = _option("max_time", max_time, settings, 300.0 if lqr_opts else 100.0)
     max_step_v = _option("max_step", max_step, settings, math.inf)
     max_sw = _option("max_switches", max_switches, settings, 10000, int)
     for name, v in (("rtol", rtol_v), ("atol", atol_v), ("max_time", max_time_v)):
@@ -770,25 +772,49 @@ def _coast_and_balance(
         x = wrap(y)
         return float(x @ P @ x)
 
-    # Coast: the catch is the first time the cost-to-go comes down through the level.
-    if cost(z) >= level:
+    def catch_fn(y: np.ndarray) -> float:
+        # Positive inside the catch region: below the level and not saturated.
+        x = wrap(y)
+        return min(level - float(x @ P @ x), beta - abs(float(K @ x)))
+
+    # Coast: the catch is the first time the state enters the catch region. A short visit
+    # that begins and ends within one integrator step has no sign change at the step ends, so
+    # the local minima of the cost-to-go (zeros of its rate, direction +1) are recorded too
+    # and the region is checked at each of them.
+    if catch_fn(z) <= 0.0:
 
         def catch_event(_t: float, y: np.ndarray) -> float:
-            return level - cost(y)
+            return catch_fn(y)
 
         catch_event.terminal = True  # type: ignore[attr-defined]
         catch_event.direction = 1  # type: ignore[attr-defined]
 
+        def cost_rate(_t: float, y: np.ndarray) -> float:
+            return 2.0 * float(wrap(y) @ P @ drift(y))
+
+        cost_rate.direction = 1  # type: ignore[attr-defined]
+
         def coast_rhs(_t: float, y: np.ndarray) -> np.ndarray:
             return drift(y)
 
-        res = run.integrate(t, z, run.max_time, coast_rhs, [catch_event])
+        res = run.integrate(t, z, run.max_time, coast_rhs, [catch_event, cost_rate])
         if res.status == -1:
             run._last = (t, z, 0.0)
             return "integration_failed", f"solve_ivp failed while coasting: {res.message}", None
-        if res.status == 1 and res.t_events[0].size:
-            t_prev = float(res.t[-2]) if res.t.size > 1 else t
-            t_ev = _refine(lambda tt: level - cost(res.sol(tt)), t_prev, float(res.t_events[0][0]))
+        t_hit = float(res.t_events[0][0]) if res.status == 1 and res.t_events[0].size else None
+        for t_min in res.t_events[1]:
+            if t_hit is not None and t_min >= t_hit:
+                break
+            if catch_fn(res.sol(t_min)) > 0.0:
+                steps = res.t[res.t < t_min]
+                t_a = next((float(ts) for ts in steps[::-1] if catch_fn(res.sol(ts)) <= 0.0), t)
+                t_hit = brentq(
+                    lambda tt, sol=res.sol: catch_fn(sol(tt)), t_a, float(t_min), xtol=1e-15
+                )
+                break
+        if t_hit is not None:
+            t_prev = float(res.t[res.t < t_hit][-1]) if np.any(res.t < t_hit) else t
+            t_ev = _refine(lambda tt, sol=res.sol: catch_fn(sol(tt)), t_prev, t_hit)
             run.add_arc(res, t_ev, 0.0, "coast", "coast")
             t, z = t_ev, np.asarray(res.sol(t_ev), dtype=float)
         else:
@@ -800,7 +826,7 @@ def _coast_and_balance(
             return (
                 "max_time",
                 f"no catch before max_time = {run.max_time} s (coasting with u = 0 never entered "
-                f"x^T P x < {level})",
+                f"x^T P x < {level} with |K x| < beta)",
                 None,
             )
     t_catch = t
