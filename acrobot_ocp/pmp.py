@@ -212,12 +212,18 @@ class ArcFlow:
     ``Phi(tf, tf) = I``, arc by arc (``b u`` is constant, so the arcs join continuously), so
     that every costate is ``lam(t) = Phi(t, tf) lam(tf)``. Equivalently
     ``Phi(t, tf) = (d z(tf) / d z(t))^T``.
+
+    ``z_nodes`` and ``phi_nodes`` hold the values at the arc boundaries as the integrator ends
+    there; they are more accurate than the dense interpolants between steps (DOP853's dense
+    output is about ten times less accurate than its steps: ~1e-9 against ~1e-10 relative at
+    ``rtol = 1e-12`` on the acrobot), so the checks use them wherever they can.
     """
 
     arcs: ControlArcs
     state: tuple[Callable[[Any], np.ndarray], ...] = field(repr=False)
     stm: tuple[Callable[[Any], np.ndarray], ...] = field(repr=False)
     z_nodes: np.ndarray = field(repr=False)
+    phi_nodes: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 0)), repr=False)
     nx: int = 4
     success: bool = True
     message: str = ""
@@ -279,13 +285,17 @@ def propagate(
         sol = solve_ivp(rhs, (t0, t1), z, method="DOP853", rtol=rtol, atol=atol, dense_output=True)
         if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
             msg = f"state integration failed on arc [{t0:.6g}, {t1:.6g}]: {sol.message}"
-            return ArcFlow(arcs, tuple(states), (), np.array(z_nodes), nx, False, msg)
+            return ArcFlow(
+                arcs, tuple(states), (), np.array(z_nodes), nx=nx, success=False, message=msg
+            )
         states.append(sol.sol)
         z = sol.y[:, -1].copy()
         z_nodes.append(z.copy())
 
     stms: list[Callable[[Any], np.ndarray]] = [None] * len(states)  # type: ignore[list-item]
     phi = np.eye(nx).reshape(-1)
+    phi_nodes = np.zeros((len(states) + 1, nx, nx))
+    phi_nodes[-1] = np.eye(nx)
     for i in range(len(states) - 1, -1, -1):
         t0, t1, _u = arcs.arcs[i]
         zsol = states[i]
@@ -299,10 +309,13 @@ def propagate(
         )
         if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
             msg = f"costate (STM) integration failed on arc [{t0:.6g}, {t1:.6g}]: {sol.message}"
-            return ArcFlow(arcs, tuple(states), (), np.array(z_nodes), nx, False, msg)
+            return ArcFlow(
+                arcs, tuple(states), (), np.array(z_nodes), nx=nx, success=False, message=msg
+            )
         stms[i] = sol.sol
         phi = sol.y[:, -1].copy()
-    return ArcFlow(arcs, tuple(states), tuple(stms), np.array(z_nodes), nx, True, "")
+        phi_nodes[i] = phi.reshape(nx, nx)
+    return ArcFlow(arcs, tuple(states), tuple(stms), np.array(z_nodes), phi_nodes, nx)
 
 
 # ----------------------------------------------------------------------------------- the report
@@ -337,7 +350,8 @@ class PMPReport:
     H_tf : float
         ``H(tf) = lam(tf)^T (f(z(tf)) + b u(tf))``.
     H_range : tuple of float
-        ``(min H, max H)`` over the whole horizon.
+        ``(min H, max H)`` over the whole horizon, from ``H`` at both ends of every arc (it is
+        constant on an arc), evaluated on the integrator's end values.
     lam4_at_switches : numpy.ndarray, shape (p,)
         ``s_a(t_si) / max_t |s_a(t)|`` at the switching times of the control.
     lam4_max : float
@@ -699,16 +713,19 @@ def verify(
     h = G @ (f_tf + b * u_tf)  # (m,): dH(tf)/dnu
     terminal_residual = float(np.max(np.abs(g_val)))
     fit_note = ""
+    # The trajectory meets the target tangentially when dg/dt = G (f + b u) vanishes relative
+    # to its factors: then nu = -1/(G (f + b u)) is undefined (or meaninglessly large).
+    tangent_tol = 1e-9 * float(np.linalg.norm(G)) * float(np.linalg.norm(f_tf + b * u_tf))
     if m == 1:
         gb = float(G[0] @ b)
-        if u_tf == 0.0 or gb == 0.0 or h[0] == 0.0:
+        if u_tf == 0.0 or abs(gb) <= 1e-9 * float(np.linalg.norm(G)) or abs(h[0]) <= tangent_tol:
             why = []
             if u_tf == 0.0:
                 why.append("u(tf) = 0")
-            if gb == 0.0:
-                why.append("dS/dz . b = chi(z(tf)) = 0")
+            if abs(gb) <= 1e-9 * float(np.linalg.norm(G)):
+                why.append(f"dS/dz . b = chi(z(tf)) = {gb:.3g} = 0")
             if not why:
-                why.append("dS/dz . (f + b u) = 0 at tf")
+                why.append(f"dS/dz . (f + b u) = {h[0]:.3g} = 0 at tf")
             return _empty_report(
                 problem,
                 arcs,
@@ -723,7 +740,7 @@ def verify(
         nu = np.array([-1.0 / h[0]])
         alpha = G[0] / gb
     else:
-        rows = np.array([b @ flow.Phi(t) @ G.T for t in switch_times]).reshape(p, m)
+        rows = np.array([b @ flow.phi_nodes[k + 1] @ G.T for k in switch_idx]).reshape(p, m)
         norms = np.linalg.norm(rows, axis=1)
         rows = rows[norms > 0] / norms[norms > 0, None]
         nu_fit, fit_note = _fit_costate(G, h, rows)
@@ -788,15 +805,24 @@ def verify(
 
     H_tf = float(lam_tf @ (f_tf + b * u_tf))
     remark3 = float(f_tf @ lam_tf)
-    lam4_max = float(np.max(np.abs(s_a_s)))
+    # H at both ends of every arc, from the integrator's end values (H is constant on an arc,
+    # so these are all its values; the dense samples are for plots).
+    lam_nodes = flow.phi_nodes @ lam_tf
+    H_ends = []
+    for i, u_i in enumerate(controls):
+        for j in (i, i + 1):
+            fz = np.asarray(model.f(flow.z_nodes[j], 0.0), dtype=float) + b * u_i
+            H_ends.append(float(lam_nodes[j] @ fz))
+    H_ends_a = np.array(H_ends)
+    lam4_max = float(max(np.max(np.abs(s_a_s)), np.max(np.abs(lam_nodes @ b))))
     s_a_zeros = _zeros(flow, s_a_on, grids)
     s_zeros = _zeros(flow, s_on, grids) if has_energy else np.zeros(0)
 
-    lam4_sw = np.array([float(b @ flow.Phi(t) @ lam_tf) for t in switch_times])
+    lam4_sw = np.array([float(lam_nodes[k + 1] @ b) for k in switch_idx])
     lam4_sw_n = lam4_sw / lam4_max if lam4_max > 0 else lam4_sw
     ortho = []
-    for t in switch_times:
-        v = flow.Phi(t).T @ b
+    for k in switch_idx:
+        v = flow.phi_nodes[k + 1].T @ b
         den = float(np.linalg.norm(alpha) * np.linalg.norm(v))
         ortho.append(float(alpha @ v) / den if den > 0 else float("nan"))
     ortho_a = np.array(ortho)
@@ -817,7 +843,7 @@ def verify(
 
     residuals = {
         "terminal": terminal_residual,
-        "H": float(np.max(np.abs(H_s + 1.0))),
+        "H": float(np.max(np.abs(H_ends_a + 1.0))),
         "switching": float(np.max(np.abs(lam4_sw_n))) if p else 0.0,
         "sign": max(0.0, 1.0 - sign_agreement),
     }
@@ -856,7 +882,7 @@ def verify(
         nu=np.asarray(nu, dtype=float).reshape(-1),
         alpha=alpha,
         H_tf=H_tf,
-        H_range=(float(np.min(H_s)), float(np.max(H_s))),
+        H_range=(float(np.min(H_ends_a)), float(np.max(H_ends_a))),
         lam4_at_switches=lam4_sw_n,
         lam4_max=lam4_max,
         sign_agreement=float(sign_agreement),

@@ -1,0 +1,400 @@
+"""Pontryagin checks (acrobot_ocp.pmp): known optimum, construction identities, STM, degenerate.
+
+The double integrator's minimum-time solution is known in closed form (T = 2, switch at 1 from
+(1, 0) with beta = 1): the checks must pass there to 1e-8 and fail on a wrong switching time.
+On the acrobot the identities of the construction (lam4(tf) = -1/u(tf), H(tf) = -1, lam(tf)
+parallel to grad S, Remark 3) hold to 1e-10, and the state-transition matrix agrees with
+independent costate integrations and with finite differences of the state flow.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
+from scipy.integrate import solve_ivp
+
+from acrobot_ocp.dynamics import make_acrobot
+from acrobot_ocp.plots import plot_hamiltonian, plot_switching
+from acrobot_ocp.pmp import ControlArcs, PMPReport, as_arcs, propagate, verify
+from acrobot_ocp.problem import Problem, load_problem
+from acrobot_ocp.reference import DoubleIntegrator, double_integrator_optimum
+
+TIGHT = {"method": "DOP853", "rtol": 1e-12, "atol": 1e-12}
+
+
+# ------------------------------------------------------------------------------------ helpers
+def di_problem(z0=(1.0, 0.0), beta=1.0) -> Problem:
+    return Problem(DoubleIntegrator(), np.array(z0, dtype=float), beta=beta)
+
+
+def di_optimal_arcs(z0, beta):
+    opt = double_integrator_optimum(z0, beta)
+    times = [0.0] + ([opt.switch_time] if opt.switch_time is not None else []) + [opt.tf]
+    return opt, [(times[k], times[k + 1], opt.arc_controls[k]) for k in range(len(times) - 1)]
+
+
+def flow_to(model, z0, arcs):
+    """State at the end of the arcs (independent of pmp's own integration)."""
+    z = np.array(z0, dtype=float)
+    for t0, t1, u in arcs:
+        sol = solve_ivp(lambda _t, y, u=u: model.f(y, u), (t0, t1), z, **TIGHT)
+        z = sol.y[:, -1]
+    return z
+
+
+@pytest.fixture(scope="module")
+def acrobot_case():
+    """A bang-bang acrobot control of three arcs, with eps chosen so that it ends on S = 0.
+
+    Built by hand (not by the feedback law) so that the construction identities are tested
+    independently of the simulator.
+    """
+    model = make_acrobot()
+    z0 = np.array([np.pi, 0.0, 0.5, 0.5])
+    arcs = [(0.0, 0.6, 4.0), (0.6, 1.5, -4.0), (1.5, 2.3, 4.0)]
+    z_tf = flow_to(model, z0, arcs)
+    eps = -float(model.Ehat(z_tf))
+    assert 0.0 < eps < 2 * model.E_uu  # a valid surface below the upright energy
+    problem = Problem(model, z0, beta=4.0, eps=eps, name="hand_arcs")
+    return problem, arcs, z_tf
+
+
+# ----------------------------------------------------------------------- the double integrator
+@pytest.mark.parametrize(("z0", "beta"), [((1.0, 0.0), 1.0), ((-0.5, 1.2), 2.0), ((0.3, 0.9), 1.0)])
+def test_double_integrator_optimum_passes_to_1e8(z0, beta):
+    opt, arcs = di_optimal_arcs(z0, beta)
+    report = verify(di_problem(z0, beta), arcs, tol=1e-8)
+    assert report.status == "ok", report.message
+    assert report.satisfied, report.message
+    assert report.max_residual <= 1e-8
+    assert report.n_switches == 1
+    assert abs(report.H_tf + 1.0) < 1e-12
+    assert max(abs(report.H_range[0] + 1.0), abs(report.H_range[1] + 1.0)) < 1e-10
+    # The costate is the textbook one: lam(0) of the closed form, normalised by H = -1.
+    np.testing.assert_allclose(report.lam[0], opt.lam0, rtol=0, atol=1e-10)
+    assert np.all(report.switch_time_gaps < 1e-10)
+    assert report.sign_agreement > 1.0 - 1e-10
+    np.testing.assert_allclose(report.orthogonality, 0.0, atol=1e-10)
+
+
+def test_double_integrator_textbook_case_numbers():
+    report = verify(di_problem(), [(0.0, 1.0, -1.0), (1.0, 2.0, 1.0)], tol=1e-8)
+    # lam2(t) = 1 - t, lam1 = 1: lam(tf) = (1, -1), the zero of s_a at t = 1.
+    np.testing.assert_allclose(report.lam_tf, [1.0, -1.0], atol=1e-12)
+    np.testing.assert_allclose(report.s_a_zeros, [1.0], atol=1e-12)
+    assert report.tf == 2.0
+    assert "fitted" in report.message  # m = nx: lam(tf) is fitted, and the report says so
+
+
+def test_double_integrator_wrong_switching_time_fails():
+    # Switch at 1.05 instead of 1 (and the symmetric end 2.1): misses the origin.
+    report = verify(di_problem(), [(0.0, 1.05, -1.0), (1.05, 2.1, 1.0)], tol=1e-8)
+    assert not report.satisfied
+    # x(2.1) = 1 - 1.05^2 / 2 - 1.05^2 + 1.05^2 / 2 = 1 - 1.05^2, v(2.1) = 0.
+    assert report.terminal_residual == pytest.approx(1.05**2 - 1.0, rel=1e-10)
+    assert "terminal" in report.message
+
+
+def test_double_integrator_extra_switch_reaching_the_origin_fails():
+    # +1 for 0.3 s, then the optimal two-arc path from there: feasible (ends at z = 0) but not
+    # extremal, so H and lam4 at the switches fail while the terminal residual passes.
+    a = 0.3
+    z1 = (1.0 + a * a / 2.0, a)
+    opt = double_integrator_optimum(z1, 1.0)
+    arcs = [(0.0, a, 1.0), (a, a + opt.switch_time, -1.0), (a + opt.switch_time, a + opt.tf, 1.0)]
+    report = verify(di_problem(), arcs, tol=1e-8)
+    assert report.residuals["terminal"] < 1e-12
+    assert not report.satisfied
+    assert report.residuals["H"] > 0.1
+    assert report.residuals["switching"] > 0.01
+    assert report.sign_agreement < 0.99
+
+
+# ---------------------------------------------------------------------- acrobot construction
+def test_acrobot_transversality_by_construction(acrobot_case):
+    problem, arcs, z_tf = acrobot_case
+    model = problem.model
+    report = verify(problem, arcs)
+    assert report.status == "ok", report.message
+    u_tf = arcs[-1][2]
+    assert report.u_tf == u_tf
+    assert abs(report.lam_tf[3] - (-1.0 / u_tf)) < 1e-10
+    assert abs(report.H_tf + 1.0) < 1e-10
+    grad = model.grad_S(z_tf)
+    cos = report.lam_tf @ grad / (np.linalg.norm(report.lam_tf) * np.linalg.norm(grad))
+    assert abs(abs(cos) - 1.0) < 1e-10
+    # nu = -1/(u(tf) chi(z(tf))) and lam(tf) = nu grad S, alpha = grad S / chi.
+    chi = float(model.chi(z_tf))
+    assert report.nu[0] == pytest.approx(-1.0 / (u_tf * chi), rel=1e-10)
+    np.testing.assert_allclose(report.lam_tf, report.nu[0] * grad, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(report.alpha, grad / chi, rtol=1e-10, atol=1e-12)
+    assert report.alpha[3] == pytest.approx(1.0, abs=1e-14)
+    # Remark 3 (no damping): <f(z(tf)), lam(tf)> = 0.
+    assert abs(float(model.f(z_tf) @ report.lam_tf)) < 1e-10
+    assert abs(report.remark3) < 1e-10
+    assert report.terminal_residual < 1e-9
+
+
+def test_acrobot_hamiltonian_piecewise_constant_with_jumps(acrobot_case):
+    problem, arcs, _ = acrobot_case
+    report = verify(problem, arcs)
+    np.testing.assert_allclose(report.switch_times, [0.6, 1.5], atol=0)
+    # Each arc is sampled with both ends, so the boundaries are the repeated sample times.
+    cuts = np.flatnonzero(np.diff(report.t) == 0.0) + 1
+    per_arc = np.split(report.H, cuts)
+    assert len(per_arc) == len(arcs)
+    # H is constant on every arc (autonomous dynamics, constant u), to the accuracy of the
+    # dense interpolants in the samples and better at the arc ends (H_range) ...
+    for inside in per_arc:
+        assert np.ptp(inside) < 1e-8 * max(1.0, float(np.max(np.abs(inside))))
+    assert report.H_range[0] == pytest.approx(float(np.min(report.H)), abs=1e-8)
+    assert report.H_range[1] == pytest.approx(float(np.max(report.H)), abs=1e-8)
+    # ... and jumps at each switch by lam4(t_si) (u+ - u-).
+    for k in range(len(report.switch_times)):
+        left, right = per_arc[k][-1], per_arc[k + 1][0]
+        lam4 = report.lam4_at_switches[k] * report.lam4_max
+        assert right - left == pytest.approx(lam4 * (arcs[k + 1][2] - arcs[k][2]), abs=1e-8)
+    # The Theorem-4 product is <alpha, Phi(t_si, tf)^T b> = lam4(t_si) / lam4(tf).
+    flow = propagate(problem, arcs)
+    for k, ts in enumerate(report.switch_times):
+        v = flow.Phi(ts).T @ problem.model.b
+        inner = float(report.alpha @ v)
+        assert inner == pytest.approx(
+            report.lam4_at_switches[k] * report.lam4_max / report.lam_tf[3], rel=1e-9
+        )
+        cos = inner / (np.linalg.norm(report.alpha) * np.linalg.norm(v))
+        assert report.orthogonality[k] == pytest.approx(cos, rel=1e-12)
+
+
+def test_stm_identity_and_costate_columns(acrobot_case):
+    problem, arcs, z_tf = acrobot_case
+    model = problem.model
+    flow = propagate(problem, arcs)
+    tf = arcs[-1][1]
+    np.testing.assert_array_equal(flow.Phi(tf), np.eye(4))
+    np.testing.assert_allclose(flow.z(tf), z_tf, atol=1e-10)
+
+    # Independent: integrate (z, lam) backwards together from (z(tf), e_j) across the arcs.
+    t_check = 0.25  # on the first arc, so two switches lie in between
+    for j in range(4):
+        y = np.concatenate([z_tf, np.eye(4)[j]])
+        for t0, t1, u in reversed(arcs):
+            t_end = max(t0, t_check)
+
+            def rhs(_t, y, u=u):
+                z, lam = y[:4], y[4:]
+                return np.concatenate([model.f(z, u), -model.jac_f(z).T @ lam])
+
+            y = solve_ivp(rhs, (t1, t_end), y, **TIGHT).y[:, -1]
+            if t_end == t_check:
+                break
+        col = flow.Phi(t_check)[:, j]
+        scale = float(np.max(np.abs(col)))
+        np.testing.assert_allclose(y[4:], col, rtol=0, atol=1e-6 * max(1.0, scale))
+
+
+def test_stm_against_finite_differences_of_the_flow(acrobot_case):
+    # Phi(t, tf) = (d z(tf) / d z(t))^T: row i of Phi is the sensitivity of z(tf) to z_i(t).
+    problem, arcs, _ = acrobot_case
+    model = problem.model
+    flow = propagate(problem, arcs)
+    t_check = 0.9  # on the second arc, one switch lies in between
+    z_t = flow.z(t_check)
+    rest = [(max(t0, t_check), t1, u) for t0, t1, u in arcs if t1 > t_check]
+    phi = flow.Phi(t_check)
+    h = 1e-5
+    for i in range(4):
+        dz = np.zeros(4)
+        dz[i] = h
+        fd = (flow_to(model, z_t + dz, rest) - flow_to(model, z_t - dz, rest)) / (2 * h)
+        scale = max(1.0, float(np.max(np.abs(phi))))
+        np.testing.assert_allclose(fd, phi[i], rtol=0, atol=1e-6 * scale)
+
+
+def test_wrong_switch_on_the_acrobot_is_seen(acrobot_case):
+    # A hand-made control is no extremal: lam4 does not vanish at its switches.
+    problem, arcs, _ = acrobot_case
+    report = verify(problem, arcs)
+    assert not report.satisfied
+    assert report.residuals["switching"] > 1e-3
+    assert report.residuals["H"] > 1e-3
+
+
+# ------------------------------------------------------------------------------ degenerate
+def test_no_switching_is_vacuous_not_an_error():
+    # From the switching curve the optimum is one arc: all checks still pass.
+    z0 = (-0.5, 1.0)  # x = -v |v| / 2: on the switching curve for beta = 1
+    opt, arcs = di_optimal_arcs(z0, 1.0)
+    assert opt.switch_time is None
+    report = verify(di_problem(z0), arcs, tol=1e-8)
+    assert report.status == "no_switching"
+    assert "no switching: Theorem 4 is vacuous" in report.message
+    assert report.n_switches == 0
+    assert report.lam4_at_switches.size == 0 and report.orthogonality.size == 0
+    assert report.satisfied
+    # A non-optimal single arc on the acrobot: vacuous Theorem 4 too, reported, not raised.
+    model = make_acrobot()
+    z0a = np.array([np.pi, 0.0, 0.5, 0.5])
+    z_tf = flow_to(model, z0a, [(0.0, 0.7, 4.0)])
+    prob = Problem(model, z0a, beta=4.0, eps=-float(model.Ehat(z_tf)))
+    rep = verify(prob, [(0.0, 0.7, 4.0)])
+    assert rep.status == "no_switching"
+    assert "Theorem 4 is vacuous" in rep.message
+
+
+@pytest.mark.parametrize("arcs", [[], [(0.0, 0.0, 4.0)], [(1.0, 1.0, -4.0), (1.0, 1.0, 4.0)]])
+def test_too_short(arcs):
+    problem = load_problem("table1_case1.toml")
+    report = verify(problem, arcs)
+    assert report.status == "too_short"
+    assert "too short" in report.message
+    assert not report.satisfied
+    json.dumps(report.to_dict(), allow_nan=False)
+
+
+def test_not_bang_bang(acrobot_case):
+    problem, arcs, _ = acrobot_case
+    soft = [arcs[0], (arcs[1][0], arcs[1][1], -2.0), arcs[2]]
+    z_tf = flow_to(problem.model, problem.z0, soft)
+    prob = problem.replace(eps=-float(problem.model.Ehat(z_tf)))
+    report = verify(prob, soft)
+    assert report.status == "not_bang_bang"
+    assert "not bang-bang" in report.message
+    assert not report.satisfied
+    assert report.sign_agreement <= 1.0 - (0.9 / 2.3) + 1e-9  # the soft arc never agrees
+
+
+def test_u_tf_zero_and_chi_zero_give_undefined_costate():
+    model = make_acrobot()
+    z0 = np.array([np.pi, 0.0, 0.5, 0.5])
+    problem = Problem(model, z0, beta=4.0, eps=0.1)
+    report = verify(problem, [(0.0, 0.5, 4.0), (0.5, 1.0, 0.0)])
+    assert report.status == "undefined_costate"
+    assert "u(tf) = 0" in report.message
+    assert np.all(np.isnan(report.lam_tf))
+    json.dumps(report.to_dict(), allow_nan=False)
+
+    # End exactly where chi = qdot2 = 0 along u = +4: nu = -1/(u chi) is undefined.
+    def chi_end(t):
+        return float(model.chi(flow_to(model, z0, [(0.0, t, 4.0)])))
+
+    grid = np.linspace(0.05, 3.0, 60)
+    vals = [chi_end(t) for t in grid]
+    k = next(i for i in range(len(grid) - 1) if vals[i] * vals[i + 1] < 0)
+    from scipy.optimize import brentq
+
+    t_zero = brentq(chi_end, grid[k], grid[k + 1], xtol=1e-15)
+    report = verify(problem, [(0.0, t_zero, 4.0)])
+    assert report.status == "undefined_costate"
+    assert "chi(z(tf))" in report.message
+
+
+def test_invalid_input_raises_one_line():
+    problem = di_problem()
+    with pytest.raises(ValueError, match="contiguous"):
+        verify(problem, [(0.0, 1.0, -1.0), (1.5, 2.0, 1.0)])
+    with pytest.raises(ValueError, match="non-finite"):
+        verify(problem, [(0.0, float("nan"), -1.0)])
+    with pytest.raises(ValueError, match="verify needs"):
+        verify(problem, 3.0)
+    with pytest.raises(ValueError, match="tol"):
+        verify(problem, [(0.0, 1.0, -1.0)], tol=0.0)
+
+
+# ------------------------------------------------------------------------ input reduction
+def test_as_arcs_merges_equal_controls_and_optimal_result_duck_type():
+    problem = di_problem()
+    arcs = as_arcs(problem, [(0.0, 0.5, -1.0), (0.5, 1.0, -1.0), (1.0, 2.0, 1.0)])
+    assert isinstance(arcs, ControlArcs)
+    assert arcs.arcs == ((0.0, 1.0, -1.0), (1.0, 2.0, 1.0))
+
+    class Optimal:  # the shape of an OptimalResult
+        arc_controls = (-1.0, 1.0)
+        switch_times = np.array([1.0])
+        tf = 2.0
+
+    arcs = as_arcs(problem, Optimal())
+    assert arcs.source == "optimal" and arcs.arcs == ((0.0, 1.0, -1.0), (1.0, 2.0, 1.0))
+    assert verify(problem, Optimal(), tol=1e-8).satisfied
+
+
+def test_as_arcs_ocp_result_duck_type_and_costate_comparison():
+    problem = di_problem()
+
+    class Direct:  # the shape of an OCPResult: N = 4 intervals, exact multiplier costates
+        t_nodes = np.linspace(0.0, 2.0, 5)
+        u = np.array([-1.0, -1.0, 1.0, 1.0])
+        z_nodes = np.array([[1.0, 0.0]] * 5)
+        lam_nodes = np.column_stack([np.ones(5), 1.0 - np.linspace(0.0, 2.0, 5)])
+
+    report = verify(problem, Direct(), tol=1e-8)
+    assert report.source == "direct"
+    assert report.satisfied
+    assert report.costate_rel_diff is not None and report.costate_rel_diff < 1e-12
+    bad = Direct()
+    bad.lam_nodes = Direct.lam_nodes * 1.1
+    assert verify(problem, bad).costate_rel_diff == pytest.approx(0.1, rel=1e-9)
+
+
+# ------------------------------------------------------------------------- report and plots
+def test_report_to_dict_and_plots(acrobot_case):
+    problem, arcs, _ = acrobot_case
+    report = verify(problem, arcs)
+    assert isinstance(report, PMPReport)
+    d = report.to_dict()
+    text = json.dumps(d, allow_nan=False)
+    assert "lam_tf" in d and "samples" in d and len(d["samples"]["t"]) == report.t.size
+    assert "samples" not in report.to_dict(samples=False)
+    assert json.loads(text)["n_switches"] == 2
+    assert report.t.shape == report.H.shape == report.s_a.shape == report.s.shape
+    assert report.lam.shape == (report.t.size, 4)
+    fig = report.plot()
+    assert isinstance(fig, Figure) and len(fig.axes) == 2
+    import matplotlib.pyplot as plt
+
+    _, ax = plt.subplots()
+    assert plot_switching(report, ax=ax) is ax.figure
+    assert isinstance(plot_hamiltonian(report), Figure)
+    di = verify(di_problem(), [(0.0, 1.0, -1.0), (1.0, 2.0, 1.0)])
+    assert di.s.size == 0  # no energy: only s_a is drawn
+    assert isinstance(plot_switching(di, fig=plt.figure()), Figure)
+
+
+# --------------------------------------------------------------- the feedback trajectories
+@pytest.fixture(scope="module")
+def table1_trajectories():
+    simulate = pytest.importorskip("acrobot_ocp.simulate").simulate
+    out = []
+    for case in (1, 2, 3):
+        problem = load_problem(f"table1_case{case}.toml")
+        out.append((problem, simulate(problem)))
+    return out
+
+
+def test_table1_reports_are_deterministic_and_consistent(table1_trajectories):
+    for problem, trajectory in table1_trajectories:
+        first = verify(problem, trajectory)
+        second = verify(problem, trajectory)
+        assert first.to_dict() == second.to_dict()
+        assert first.source == "feedback"
+        assert first.n_switches == len(trajectory.switch_times)
+        np.testing.assert_allclose(first.switch_times, trajectory.switch_times, atol=1e-12)
+        assert first.tf == pytest.approx(trajectory.tf, abs=1e-12)
+        # The re-integrated state ends on the surface; the construction identities hold.
+        assert first.terminal_residual < 1e-8
+        assert abs(first.H_tf + 1.0) < 1e-10
+        assert abs(first.lam_tf[3] + 1.0 / first.u_tf) < 1e-10
+        assert abs(first.remark3) < 1e-10
+        # The feedback switches are zeros of s = Ehat chi.
+        for ts in first.switch_times:
+            assert np.min(np.abs(first.s_zeros - ts)) < 1e-8
+
+
+def test_trajectory_with_empty_energy_phase_is_too_short():
+    simulate = pytest.importorskip("acrobot_ocp.simulate").simulate
+    problem = load_problem("table1_case1.toml").replace(z0=np.array([0.01, 0.0, 0.0, 0.0]))
+    report = verify(problem, simulate(problem))
+    assert report.status == "too_short"
