@@ -216,7 +216,7 @@ def _cmd_table1(args: argparse.Namespace) -> int:
         "paper",
     ]
     print("Table I of Banavar & Mahindrakar: is the energy law's switching time-optimal (PMP)?")
-    print(tabulate(rows, headers=headers, tablefmt="github"))
+    print(tabulate(rows, headers=headers, tablefmt="github", disable_numparse=True))
     print(
         "ours: every normalised PMP residual (|H + 1|, lam4 at switches, sign disagreement, "
         "terminal) <= tol; paper: judged by eye."

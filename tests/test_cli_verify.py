@@ -1,0 +1,133 @@
+"""The ``verify`` and ``table1`` verbs of ``acrobot-ocp``: subprocess runs, JSON, figures,
+errors."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from acrobot_ocp.cli import main
+from acrobot_ocp.pmp import verify
+from acrobot_ocp.problem import load_problem
+
+simulate = pytest.importorskip("acrobot_ocp.simulate").simulate
+
+
+def run(*args: str, cwd=None) -> subprocess.CompletedProcess:
+    # The installed console script when there is one (as a user runs it), else the module.
+    exe = shutil.which("acrobot-ocp")
+    cmd = [exe] if exe else [sys.executable, "-m", "acrobot_ocp.cli"]
+    return subprocess.run(
+        [*cmd, *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=cwd,
+    )
+
+
+@pytest.fixture(scope="module")
+def table1_run(tmp_path_factory):
+    path = tmp_path_factory.mktemp("table1") / "table1.json"
+    proc = run("table1", "--json", str(path))
+    return proc, path
+
+
+def test_table1_prints_ours_beside_the_paper(table1_run):
+    proc, _ = table1_run
+    assert proc.returncode == 0, proc.stderr
+    out = proc.stdout
+    assert "Table I" in out
+    header = next(line for line in out.splitlines() if line.startswith("| case"))
+    for col in ("z0", "p", "tf (s)", "lam(tf)", "max|lam4(t_si)|/max|lam4|", "H range", "paper"):
+        assert col in header
+    rows = [line for line in out.splitlines() if line.startswith("| table1_case")]
+    assert len(rows) == 3
+    cells = [[c.strip() for c in row.strip("|").split("|")] for row in rows]
+    # The paper's own column, unchanged, and ours next to it.
+    assert [c[-1] for c in cells] == ["Yes", "Yes", "No"]
+    assert all(c[-2] in ("Yes", "No") for c in cells)
+    # Switch counts of the feedback law.
+    for case, c in zip((1, 2, 3), cells, strict=True):
+        problem = load_problem(f"table1_case{case}.toml")
+        trajectory = simulate(problem)
+        assert int(c[2]) == len(trajectory.switch_times)
+        assert float(c[3]) == pytest.approx(trajectory.tf, abs=1e-6)
+
+
+def test_table1_json_is_deterministic_across_processes(table1_run):
+    proc, path = table1_run
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(path.read_text())["table1"]
+    assert [d["paper"] for d in data] == ["Yes", "Yes", "No"]
+    for case, entry in zip((1, 2, 3), data, strict=True):
+        problem = load_problem(f"table1_case{case}.toml")
+        ours = verify(problem, simulate(problem)).to_dict(samples=False)
+        pmp = entry["pmp"]
+        assert pmp["n_switches"] == ours["n_switches"]
+        assert pmp["satisfied"] == ours["satisfied"]
+        # Same numbers in another process: the whole chain is deterministic.
+        np.testing.assert_array_equal(pmp["lam_tf"], ours["lam_tf"])
+        np.testing.assert_array_equal(pmp["lam4_at_switches"], ours["lam4_at_switches"])
+        assert pmp["H_range"] == ours["H_range"]
+        assert pmp["tf"] == ours["tf"]
+
+
+def test_verify_writes_json_and_figure(tmp_path):
+    json_path = tmp_path / "v.json"
+    out = tmp_path / "figs"
+    proc = run("verify", "table1_case3.toml", "--json", str(json_path), "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert "lam(tf)" in proc.stdout and "H(tf)" in proc.stdout
+    data = json.loads(json_path.read_text())
+    assert set(data) == {"problem", "feedback"}
+    fb = data["feedback"]
+    assert set(fb) == {"tf", "switch_times", "pmp"}
+    assert fb["pmp"]["n_switches"] == len(fb["switch_times"]) == 1
+    assert abs(fb["pmp"]["H_tf"] + 1.0) < 1e-10
+    assert abs(fb["pmp"]["lam_tf"][3] - 0.25) < 1e-10  # u(tf) = -4: lam4(tf) = -1/u(tf)
+    assert "samples" not in fb["pmp"]
+    figure = out / "table1_case3_feedback_pmp.png"
+    assert figure.exists() and figure.stat().st_size > 10_000
+
+
+def test_verify_in_process_and_strict(capsys):
+    assert main(["verify", "table1_case3.toml"]) == 0
+    out = capsys.readouterr().out
+    assert "PMP NOT satisfied" in out or "PMP satisfied" in out
+    report = verify(load_problem("table1_case3.toml"), simulate(load_problem("table1_case3.toml")))
+    expected = 0 if report.satisfied else 1
+    assert main(["verify", "table1_case3.toml", "--strict"]) == expected
+
+
+def test_verify_errors_are_one_line(tmp_path, capsys):
+    proc = run("verify", str(tmp_path / "nope.toml"))
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0
+    assert "acrobot-ocp verify: error:" in proc.stderr and "nope.toml" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    bad = tmp_path / "bad.toml"
+    bad.write_text("z0 = [0, 0, 0, 0]\nbeta = -1\n")
+    assert main(["verify", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "beta" in err
+    with pytest.raises(SystemExit) as exc:
+        main(["verify", "table1_case1.toml", "--method", "shooting"])
+    assert exc.value.code == 2 and "invalid choice" in capsys.readouterr().err
+
+
+@pytest.mark.heavy
+def test_verify_direct_method(tmp_path):
+    pytest.importorskip("acrobot_ocp.ocp")
+    json_path = tmp_path / "d.json"
+    proc = run("verify", "table1_case3.toml", "--method", "direct", "--json", str(json_path))
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(json_path.read_text())
+    pmp = data["direct"]["pmp"]
+    assert pmp["source"] == "direct"
+    assert pmp["costate_rel_diff"] is not None
