@@ -8,7 +8,8 @@ the public :meth:`Acrobot.f` (validation plus the ``math`` back end), CasADi SX
 ``Function.map(n)`` built once outside the timing. Every candidate returns a NumPy array
 (``DM.full()`` included in the time), so the numbers are what a caller gets.
 
-Run ``python benchmarks/bench_model.py`` (about a minute) or ``--quick`` (under ~20 s).
+Run ``python benchmarks/bench_model.py`` (1-4 min, depending on the load of the machine) or
+``--quick`` (about 15 s).
 """
 
 from __future__ import annotations
