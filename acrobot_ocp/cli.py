@@ -331,6 +331,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, FileNotFoundError) as exc:
         print(f"acrobot-ocp {args.verb}: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # output piped into `head`: not an error of ours
+        sys.stderr.close()
+        return 0
     except KeyboardInterrupt:  # pragma: no cover - interactive only
         print(f"acrobot-ocp {args.verb}: interrupted", file=sys.stderr)
         return 130
