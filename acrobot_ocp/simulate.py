@@ -556,13 +556,33 @@ def simulate(
         "max_switches": max_sw,
         "rhs": rhs,
     }
+    phase_times: dict[str, float | None] = {"energy": 0.0, "coast": None, "balance": None}
+    if lqr is not None and lqr_opts is not None and lqr.inside(problem.z0, problem.beta):
+        # The supervisor hands a start inside the catch region straight to the LQR.
+        phase_times = {"energy": None, "coast": None, "balance": 0.0}
+        reason, message, _ = _coast_and_balance(run, lqr, lqr_opts, 0.0, problem.z0.copy())
+        tf = math.nan
+        return _trajectory(problem, run, tf, reason, message, phase_times, energy_law, lqr, options)
     reason, message, t, z = _energy_phase(run, energy_law, max_sw)
     tf = t if reason in ("reached_surface", "above_surface") else math.nan
-    phase_times: dict[str, float | None] = {"energy": 0.0, "coast": None, "balance": None}
     if lqr is not None and lqr_opts is not None and reason in ("reached_surface", "above_surface"):
         phase_times["coast"] = t
         reason, message, t_catch = _coast_and_balance(run, lqr, lqr_opts, t, z)
         phase_times["balance"] = t_catch
+    return _trajectory(problem, run, tf, reason, message, phase_times, energy_law, lqr, options)
+
+
+def _trajectory(
+    problem: Problem,
+    run: _Run,
+    tf: float,
+    reason: str,
+    message: str,
+    phase_times: dict[str, float | None],
+    law: EnergyLaw,
+    lqr: LQRDesign | None,
+    options: dict[str, Any],
+) -> Trajectory:
     t_s, z_s, u_s = run.finish()
     status = STATUS[reason]
     return Trajectory(
@@ -579,7 +599,7 @@ def simulate(
         status=status,
         message=message,
         success=status == 0,
-        law=energy_law.name,
+        law=law.name,
         lqr=lqr,
         options=options,
     )
