@@ -1,0 +1,189 @@
+"""Save and load every result type as JSON or NPZ, exactly.
+
+The result objects are frozen dataclasses of arrays, numbers, strings and nested results. They
+are written as a tree in which each dataclass carries its type name, each array its dtype and
+shape, and the :class:`~acrobot_ocp.problem.Problem` its plain description; loading rebuilds
+the same types with bit-identical arrays (JSON floats are written with ``repr`` precision, NPZ
+stores the arrays themselves). Dense ODE outputs (``Arc.sol``) and other callables cannot be
+written: they are stored as a marker and loaded as ``None``; the sampled arrays are kept.
+
+Only classes of this package are rebuilt, so a result file cannot make the loader import or
+run anything else.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+from .dynamics import make_acrobot
+from .params import AcrobotParams
+from .problem import Problem
+
+__all__ = ["from_data", "load", "save", "to_data"]
+
+_PACKAGE = __name__.rsplit(".", 1)[0]
+
+
+def _model_from_description(desc: Mapping[str, Any]) -> Any:
+    if desc.get("model_params") is not None:
+        return make_acrobot(AcrobotParams(**desc["model_params"]))
+    from .reference import DoubleIntegrator
+
+    if desc.get("model") == DoubleIntegrator().name:
+        return DoubleIntegrator()
+    raise ValueError(f"cannot rebuild model {desc.get('model')!r} from a result file")
+
+
+def _problem_from_description(desc: Mapping[str, Any]) -> Problem:
+    return Problem(
+        model=_model_from_description(desc),
+        z0=np.array(desc["z0"], dtype=float),
+        beta=desc["beta"],
+        eps=desc["eps"],
+        delta=desc["delta"],
+        name=desc["name"],
+        settings=desc.get("settings", {}),
+    )
+
+
+def to_data(obj: Any, arrays: list[np.ndarray] | None = None) -> Any:
+    """Turn a result into a JSON-able tree.
+
+    Parameters
+    ----------
+    obj : object
+        A result dataclass (or anything built of dataclasses, arrays, numbers, strings,
+        sequences and mappings).
+    arrays : list, optional
+        When given, arrays are appended to it and referenced by index (for NPZ); otherwise they
+        are written inline as nested lists.
+    """
+    if isinstance(obj, Problem):
+        return {"__problem__": obj.to_dict()}
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        cls = type(obj)
+        fields = {}
+        for f in dataclasses.fields(obj):
+            value = getattr(obj, f.name)
+            fields[f.name] = (
+                {"__omitted__": type(value).__name__}
+                if callable(value) and not dataclasses.is_dataclass(value)
+                else to_data(value, arrays)
+            )
+        return {"__dataclass__": f"{cls.__module__}.{cls.__qualname__}", "fields": fields}
+    if isinstance(obj, np.ndarray):
+        if arrays is not None:
+            arrays.append(obj)
+            return {"__array__": len(arrays) - 1}
+        return {"__ndarray__": obj.tolist(), "dtype": obj.dtype.str, "shape": list(obj.shape)}
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, tuple) and hasattr(obj, "_fields"):
+        cls = type(obj)
+        return {
+            "__namedtuple__": f"{cls.__module__}.{cls.__qualname__}",
+            "items": [to_data(v, arrays) for v in obj],
+        }
+    if isinstance(obj, tuple):
+        return {"__tuple__": [to_data(v, arrays) for v in obj]}
+    if isinstance(obj, list):
+        return [to_data(v, arrays) for v in obj]
+    if isinstance(obj, (dict, MappingProxyType)):
+        if all(isinstance(k, str) for k in obj):
+            return {"__dict__": {k: to_data(v, arrays) for k, v in obj.items()}}
+        return {"__items__": [[to_data(k, arrays), to_data(v, arrays)] for k, v in obj.items()]}
+    if obj is None or isinstance(obj, (bool, int, float, str)):
+        return obj
+    if callable(obj):
+        return {"__omitted__": type(obj).__name__}
+    raise TypeError(f"cannot save an object of type {type(obj).__name__}")
+
+
+def _package_class(qualified: str) -> type:
+    module_name, _, name = qualified.rpartition(".")
+    if module_name != _PACKAGE and not module_name.startswith(_PACKAGE + "."):
+        raise ValueError(f"result file names a class outside {_PACKAGE}: {qualified!r}")
+    obj: Any = importlib.import_module(module_name)
+    for part in name.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def from_data(data: Any, arrays: Mapping[str, np.ndarray] | None = None) -> Any:
+    """Inverse of :func:`to_data`."""
+    if isinstance(data, list):
+        return [from_data(v, arrays) for v in data]
+    if not isinstance(data, dict):
+        return data
+    if "__problem__" in data:
+        return _problem_from_description(data["__problem__"])
+    if "__dataclass__" in data:
+        cls = _package_class(data["__dataclass__"])
+        obj = object.__new__(cls)
+        # Restored as saved: the values were validated when the result was made, and a
+        # frozen dataclass is filled the same way its own __post_init__ would.
+        for name, value in data["fields"].items():
+            object.__setattr__(obj, name, from_data(value, arrays))
+        return obj
+    if "__array__" in data:
+        if arrays is None:
+            raise ValueError("array reference in a JSON tree without arrays")
+        return arrays[f"a{data['__array__']}"]
+    if "__ndarray__" in data:
+        return np.array(data["__ndarray__"], dtype=np.dtype(data["dtype"])).reshape(data["shape"])
+    if "__namedtuple__" in data:
+        cls = _package_class(data["__namedtuple__"])
+        return cls(*[from_data(v, arrays) for v in data["items"]])
+    if "__tuple__" in data:
+        return tuple(from_data(v, arrays) for v in data["__tuple__"])
+    if "__dict__" in data:
+        return {k: from_data(v, arrays) for k, v in data["__dict__"].items()}
+    if "__items__" in data:
+        return {from_data(k, arrays): from_data(v, arrays) for k, v in data["__items__"]}
+    if "__omitted__" in data:
+        return None
+    raise ValueError(f"unrecognised entry in a result file: keys {sorted(data)}")
+
+
+def save(result: Any, path: str | Path) -> Path:
+    """Write a result to ``.json`` or ``.npz`` (chosen by the suffix); returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.suffix == ".json":
+        path.write_text(json.dumps({"acrobot_ocp": 1, "result": to_data(result)}) + "\n")
+    elif path.suffix == ".npz":
+        arrays: list[np.ndarray] = []
+        tree = to_data(result, arrays)
+        np.savez(
+            path,
+            __tree__=np.array(json.dumps({"acrobot_ocp": 1, "result": tree})),
+            **{f"a{i}": a for i, a in enumerate(arrays)},
+        )
+    else:
+        raise ValueError(f"{path}: result files end in .json or .npz")
+    return path
+
+
+def load(path: str | Path) -> Any:
+    """Read a result written by :func:`save`."""
+    path = Path(path)
+    if path.suffix == ".json":
+        try:
+            doc = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{path}: malformed JSON: {exc}") from None
+        return from_data(doc["result"])
+    if path.suffix == ".npz":
+        with np.load(path, allow_pickle=False) as npz:
+            arrays = {k: npz[k] for k in npz.files if k != "__tree__"}
+            doc = json.loads(str(npz["__tree__"]))
+        return from_data(doc["result"], arrays)
+    raise ValueError(f"{path}: result files end in .json or .npz")
