@@ -31,7 +31,7 @@ def assert_same(a, b, path="result"):
         assert np.array_equal(a, b, equal_nan=True), path
     elif isinstance(a, (list, tuple)):
         assert type(a) is type(b) and len(a) == len(b), path
-        for i, (x, y) in enumerate(zip(a, b)):
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
             assert_same(x, y, f"{path}[{i}]")
     elif isinstance(a, dict) or hasattr(a, "items"):
         assert set(a) == set(b), path
