@@ -1,0 +1,767 @@
+"""Direct multiple shooting for the minimum-time problem, solved with IPOPT through CasADi.
+
+The question: the least time ``tf`` in which ``zdot = f(z) + b u``, ``|u| <= beta``, carries
+``z(0) = z0`` onto the terminal set ``g(z(tf)) = 0`` (the energy surface ``S = 0`` for the
+acrobot, the origin for the double integrator). :func:`solve_min_time` transcribes it on a
+time-scaled horizon with piecewise-constant control, warm-starts every node from a feasible
+trajectory (by default the feedback trajectory of the energy law), falls back to grid
+continuation and a regularised homotopy when IPOPT fails, and turns the multipliers of the
+continuity constraints into costate estimates in the convention of the design
+(``H = lam^T (f + b u) = -1``, ``u = -beta sign(lam4)``, ``lam(tf) = nu grad S``).
+
+The NLP is built once per (model, N, method, options) as a symbolic SX graph with an exact
+Hessian and cached; ``z0``, ``beta``, ``eps`` and the scalings are NLP parameters and ``tf_max``
+is a bound passed at call time, so one built solver serves every problem of a suite.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from .dynamics import ControlAffineModel
+from .problem import Problem
+
+__all__ = [
+    "CVODES",
+    "RK4",
+    "OCPResult",
+    "count_switches",
+    "solve_min_time",
+]
+
+
+# ------------------------------------------------------------------------------------ methods
+@dataclass(frozen=True)
+class RK4:
+    """Classic Runge-Kutta of order 4 with ``substeps`` equal steps per control interval.
+
+    The whole NLP is then one SX expression graph (fast evaluation, exact Hessian).
+    """
+
+    substeps: int = 4
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.substeps, int) or self.substeps < 1:
+            raise ValueError(f"RK4 substeps must be a positive integer, got {self.substeps!r}")
+
+
+@dataclass(frozen=True)
+class CVODES:
+    """SUNDIALS CVODES (BDF, adaptive) per control interval, through ``casadi.integrator``.
+
+    The NLP is an MX graph around the integrator; second derivatives come from CVODES'
+    forward-over-adjoint sensitivities when ``exact_hessian`` (slow) or from L-BFGS otherwise.
+    """
+
+    abstol: float = 1e-12
+    reltol: float = 1e-12
+    exact_hessian: bool = False
+
+
+Method = RK4 | CVODES
+
+#: IPOPT options used unless a problem's ``[direct]`` table or the call overrides them.
+_DEFAULT_TOL = 1e-10
+_DEFAULT_MAX_ITER = 400
+#: Tolerance of the acceptance test on the unscaled constraints (continuity defects and the
+#: terminal constraint), independent of IPOPT's own scaled convergence test.
+_FEAS_TOL = 1e-9
+#: Wall-time cap of one IPOPT call, s: a bad problem ends with a status, never a hang.
+_MAX_WALL = 60.0
+
+
+# ------------------------------------------------------------------------------------- result
+@dataclass(frozen=True, eq=False)
+class OCPResult:
+    """Solution of the direct minimum-time problem.
+
+    Attributes
+    ----------
+    problem : Problem
+        The problem solved.
+    N : int
+        Number of control intervals.
+    t_nodes : numpy.ndarray, shape (N+1,)
+        Node times ``k tf / N``, s.
+    z_nodes : numpy.ndarray, shape (N+1, nx)
+        States at the nodes.
+    u : numpy.ndarray, shape (N,)
+        Piecewise-constant control on each interval, N m.
+    tf : float
+        Final time, s.
+    lam_nodes : numpy.ndarray, shape (N+1, nx)
+        Costate estimates at the nodes, convention ``H = lam^T (f + b u) = -1``.
+    nu : numpy.ndarray, shape (ng,)
+        Multiplier of the terminal constraint: ``lam(tf) = nu grad g(z(tf))``.
+    mu_u : numpy.ndarray, shape (N,)
+        Multipliers of the bounds ``-beta <= u_k <= beta`` in the same scaling as ``lam``
+        (positive on the upper bound, negative on the lower, zero when inactive).
+    status : str
+        IPOPT's return status of the accepted solve (or of the last attempt).
+    success : bool
+        IPOPT converged and the unscaled defects and terminal residual are below the
+        acceptance tolerance and ``tf <= tf_max``.
+    message : str
+        Human-readable account (strategy, residuals, failures met on the way).
+    iterations : int
+        IPOPT iterations summed over all attempts.
+    solve_time : float
+        Wall time of all attempts, s (the NLP construction is cached and not included).
+    stats : dict
+        ``tf_max``, ``tf_guess``, ``max_defect``, ``terminal_residual``, ``attempts`` (one
+        entry per IPOPT call: strategy, N, status, iterations, time, tf).
+    strategy : str
+        What produced the result: ``"direct"``, ``"grid-continuation"``,
+        ``"regularised-homotopy"`` or ``"best-iterate"`` (nothing converged).
+    """
+
+    problem: Problem
+    N: int
+    t_nodes: np.ndarray
+    z_nodes: np.ndarray
+    u: np.ndarray
+    tf: float
+    lam_nodes: np.ndarray
+    nu: np.ndarray
+    mu_u: np.ndarray
+    status: str
+    success: bool
+    message: str
+    iterations: int
+    solve_time: float
+    stats: dict[str, Any] = field(default_factory=dict)
+    strategy: str = "direct"
+
+    @property
+    def switch_count(self) -> int:
+        """Number of sign changes of the control (see :func:`count_switches`)."""
+        return count_switches(self.u, self.problem.beta)
+
+    @property
+    def bang_fraction(self) -> float:
+        """Fraction of intervals with ``|u| >= beta (1 - 1e-6)``."""
+        return float(np.mean(np.abs(self.u) >= self.problem.beta * (1.0 - 1e-6)))
+
+    def hamiltonian(self) -> np.ndarray:
+        """``H_k = lam_k^T (f(z_k) + b u)`` at the nodes, shape (N+1,).
+
+        Node ``k < N`` uses the control of interval ``k``, the last node that of interval
+        ``N - 1`` (the control is discontinuous at the nodes).
+        """
+        model = self.problem.model
+        u_nodes = np.append(self.u, self.u[-1])
+        zdot = model.f(self.z_nodes, u_nodes)
+        return np.einsum("ij,ij->i", self.lam_nodes, zdot)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data (lists and numbers) for JSON."""
+        return {
+            "problem": self.problem.to_dict(),
+            "N": self.N,
+            "t_nodes": self.t_nodes.tolist(),
+            "z_nodes": self.z_nodes.tolist(),
+            "u": self.u.tolist(),
+            "tf": self.tf,
+            "lam_nodes": self.lam_nodes.tolist(),
+            "nu": self.nu.tolist(),
+            "mu_u": self.mu_u.tolist(),
+            "status": self.status,
+            "success": self.success,
+            "message": self.message,
+            "iterations": self.iterations,
+            "solve_time": self.solve_time,
+            "switch_count": self.switch_count,
+            "bang_fraction": self.bang_fraction,
+            "strategy": self.strategy,
+            "stats": _plain(self.stats),
+        }
+
+    def plot(self, fig: Any = None, reference: Any = None) -> Any:
+        """Figure of states and control (see :func:`acrobot_ocp.plots.plot_ocp`)."""
+        from .plots import plot_ocp
+
+        return plot_ocp(self, fig=fig, reference=reference)
+
+
+def _plain(obj: Any) -> Any:
+    if isinstance(obj, Mapping):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
+def count_switches(u: np.ndarray, beta: float, *, tol: float = 1e-3) -> int:
+    """Sign changes of a piecewise-constant control.
+
+    Intervals with ``|u| < tol * beta`` carry no sign and are skipped, so an interval caught
+    half-way through a switch (``u`` between the bounds) does not count twice.
+    """
+    u = np.asarray(u, dtype=float)
+    signs = np.sign(u[np.abs(u) >= tol * beta])
+    return int(np.count_nonzero(signs[1:] != signs[:-1]))
+
+
+# ---------------------------------------------------------------------------- NLP construction
+@dataclass(frozen=True)
+class _Built:
+    """A built NLP solver and the layout of its variables, constraints and parameters."""
+
+    solver: ca.Function
+    nx: int
+    ng: int
+    N: int
+    defects: ca.Function  # (w, p) -> (nx, N) physical continuity defects
+    # Layout of w = [s, zs_0 .. zs_N, v_0 .. v_{N-1}]: s = tf / T_ref, z = D zs, u = beta v.
+    # Layout of g = [(z_0 - z0) / D, (F(z_k, u_k) - z_{k+1}) / D for k < N, g(z_N)].
+    # Layout of p = [z0 (nx), beta, eps, T_ref, D (nx), rho].
+
+
+def _rk4_step(f: ca.Function, b: ca.DM, z: Any, u: Any, h: Any, substeps: int) -> Any:
+    dt = h / substeps
+    for _ in range(substeps):
+        k1 = f(z) + b * u
+        k2 = f(z + dt / 2 * k1) + b * u
+        k3 = f(z + dt / 2 * k2) + b * u
+        k4 = f(z + dt * k3) + b * u
+        z = z + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return z
+
+
+def _terminal_in_eps(model: ControlAffineModel) -> tuple[ca.Function, ca.Function] | None:
+    """``g(z; eps) = g0(z) + eps g1(z)`` when the model's terminal function is affine in eps.
+
+    ``terminal_function`` bakes ``eps`` in as a number; both models of the package are affine
+    in it (``S = Ehat + eps``; the origin does not depend on it), which lets ``eps`` be an NLP
+    parameter. Checked numerically; ``None`` if not affine (``eps`` then keys the cache).
+    """
+    g0 = model.terminal_function(0.0)
+    g1 = model.terminal_function(1.0)
+    g2 = model.terminal_function(0.37)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        z = rng.normal(size=model.nx)
+        a, b1, c = (np.array(fn(z)).ravel() for fn in (g0, g1, g2))
+        if not np.allclose(c, a + 0.37 * (b1 - a), rtol=1e-12, atol=1e-12):
+            return None
+    zs = ca.SX.sym("z", model.nx)
+    slope = ca.Function("g1", [zs], [g1(zs) - g0(zs)])
+    return g0, slope
+
+
+@lru_cache(maxsize=32)
+def _build(
+    model: ControlAffineModel,
+    N: int,
+    method: Method,
+    ipopt: tuple[tuple[str, Any], ...],
+    eps_key: float | None,
+) -> _Built:
+    nx = model.nx
+    b = ca.DM(np.asarray(model.b, dtype=float))
+    f = model.casadi["f"]
+    sym = ca.SX if isinstance(method, RK4) else ca.MX
+    s = sym.sym("s")
+    zs = sym.sym("zs", nx, N + 1)
+    v = sym.sym("v", N)
+    z0 = sym.sym("z0", nx)
+    beta = sym.sym("beta")
+    eps = sym.sym("eps")
+    T_ref = sym.sym("T_ref")
+    D = sym.sym("D", nx)
+    rho = sym.sym("rho")
+    p = ca.vertcat(z0, beta, eps, T_ref, D, rho)
+    tf = T_ref * s
+    h = tf / N
+    Z = ca.diag(D) @ zs  # physical states, column k = node k
+    U = beta * v
+
+    if isinstance(method, RK4):
+        Zk = Z[:, :N]
+        # One symbolic step per interval, called on the columns: stays one flat SX graph.
+        zk, uk, hk = ca.SX.sym("z", nx), ca.SX.sym("u"), ca.SX.sym("h")
+        step = ca.Function("F", [zk, uk, hk], [_rk4_step(f, b, zk, uk, hk, method.substeps)])
+        Fmap = step.map(N)
+        Znext = Fmap(Zk, U.T, ca.repmat(h, 1, N))
+    else:
+        zk, uk, hk = ca.SX.sym("z", nx), ca.SX.sym("u"), ca.SX.sym("h")
+        dae = {"x": zk, "p": ca.vertcat(uk, hk), "ode": hk * (f(zk) + b * uk)}
+        integ = ca.integrator(
+            "F", "cvodes", dae, 0.0, 1.0, {"abstol": method.abstol, "reltol": method.reltol}
+        )
+        Fmap = integ.map(N)
+        Znext = Fmap(x0=Z[:, :N], p=ca.vertcat(U.T, ca.repmat(h, 1, N)))["xf"]
+    defect = Znext - Z[:, 1:]
+    if eps_key is None:
+        g0, g1 = _terminal_in_eps(model)
+        gT = g0(Z[:, N]) + eps * g1(Z[:, N])
+    else:
+        gT = model.terminal_function(eps_key)(Z[:, N])
+    ng = int(gT.numel())
+    g = ca.vertcat((Z[:, 0] - z0) / D, ca.vec(defect / ca.repmat(D, 1, N)), gT)
+    w = ca.vertcat(s, ca.vec(zs), v)
+    # Objective tf / T_ref (order one), plus the homotopy term rho * mean(v^2) of the
+    # regularised fallback (rho = 0 in the problem proper).
+    J = s + rho * ca.sumsqr(v) / N
+    opts: dict[str, Any] = {"ipopt": dict(ipopt), "print_time": False}
+    if isinstance(method, CVODES) and not method.exact_hessian:
+        opts["ipopt"]["hessian_approximation"] = "limited-memory"
+    solver = ca.nlpsol("ocp", "ipopt", {"x": w, "p": p, "f": J, "g": g}, opts)
+    defects = ca.Function("defects", [w, p], [defect])
+    return _Built(solver=solver, nx=nx, ng=ng, N=N, defects=defects)
+
+
+# --------------------------------------------------------------------------------- warm start
+@dataclass(frozen=True)
+class _Guess:
+    tf: float
+    z: np.ndarray  # (N+1, nx) at the nodes k tf / N
+    u: np.ndarray  # (N,)
+
+
+def _resample(t: np.ndarray, z: np.ndarray, times: np.ndarray) -> np.ndarray:
+    return np.column_stack([np.interp(times, t, z[:, i]) for i in range(z.shape[1])])
+
+
+def _interval_means(arcs: Any, tf: float, N: int) -> np.ndarray:
+    """Exact mean of the piecewise-constant feedback control over each interval."""
+    edges = np.linspace(0.0, tf, N + 1)
+    out = np.zeros(N)
+    for arc in arcs:
+        lo = np.clip(edges[:-1], arc.t0, arc.t1)
+        hi = np.clip(edges[1:], arc.t0, arc.t1)
+        out += (hi - lo) * float(arc.u)
+    return out / (tf / N)
+
+
+def _guess_from(obj: Any, problem: Problem, N: int) -> _Guess:
+    """Warm start at ``N`` intervals from a feedback Trajectory, an OCPResult or a _Guess."""
+    if isinstance(obj, _Guess):
+        tf, t_src, z_src = obj.tf, np.linspace(0.0, obj.tf, len(obj.z)), obj.z
+        u_src = obj.u
+        t_u = np.linspace(0.0, tf, len(u_src) + 1)
+    elif isinstance(obj, OCPResult):
+        tf, t_src, z_src, u_src, t_u = obj.tf, obj.t_nodes, obj.z_nodes, obj.u, obj.t_nodes
+    else:  # a feedback Trajectory (duck-typed: t, z, u, tf, optional arcs / sample)
+        tf = float(obj.tf)
+        if not (math.isfinite(tf) and tf > 0.0):
+            raise ValueError(f"guess trajectory has no positive final time (tf = {tf!r})")
+        nodes = np.linspace(0.0, tf, N + 1)
+        if hasattr(obj, "sample"):
+            z = np.asarray(obj.sample(nodes), dtype=float)
+        else:
+            z = _resample(np.asarray(obj.t), np.asarray(obj.z), nodes)
+        arcs = getattr(obj, "arcs", None)
+        if arcs:
+            u = _interval_means(arcs, tf, N)
+        else:
+            # Mean over each interval of the sampled control, 16 points per interval.
+            fine = np.linspace(0.0, tf, 16 * N + 1)
+            uf = np.asarray(obj.u, dtype=float)[
+                np.clip(np.searchsorted(obj.t, fine, side="right") - 1, 0, len(obj.t) - 1)
+            ]
+            u = 0.5 * (uf[:-1] + uf[1:]).reshape(N, 16).mean(axis=1)
+        return _Guess(tf, z, np.clip(u, -problem.beta, problem.beta))
+    nodes = np.linspace(0.0, tf, N + 1)
+    z = _resample(t_src, z_src, nodes)
+    # Piecewise-constant control of the source, averaged over the new intervals.
+    fine = np.linspace(0.0, tf, 16 * N + 1)[:-1] + tf / (32 * N)
+    idx = np.clip(np.searchsorted(t_u, fine, side="right") - 1, 0, len(u_src) - 1)
+    u = np.asarray(u_src)[idx].reshape(N, 16).mean(axis=1)
+    return _Guess(tf, z, u)
+
+
+def _constant_guess(problem: Problem, N: int, tf: float) -> _Guess:
+    return _Guess(tf, np.tile(problem.z0, (N + 1, 1)), np.zeros(N))
+
+
+# ---------------------------------------------------------------------------------- one solve
+@dataclass(frozen=True)
+class _Attempt:
+    strategy: str
+    N: int
+    status: str
+    ipopt_ok: bool
+    iterations: int
+    time: float
+    tf: float
+    z: np.ndarray
+    u: np.ndarray
+    lam: np.ndarray
+    nu: np.ndarray
+    mu_u: np.ndarray
+    max_defect: float
+    terminal: float
+    feasible: bool
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "strategy": self.strategy,
+            "N": self.N,
+            "status": self.status,
+            "iterations": self.iterations,
+            "time": self.time,
+            "tf": self.tf,
+            "max_defect": self.max_defect,
+            "terminal_residual": self.terminal,
+        }
+
+
+def _solve_once(
+    built: _Built,
+    problem: Problem,
+    guess: _Guess,
+    *,
+    tf_max: float,
+    scale: np.ndarray,
+    rho: float,
+    strategy: str,
+    feas_tol: float,
+) -> _Attempt:
+    N, nx = built.N, built.nx
+    beta = problem.beta
+    T_ref = guess.tf
+    p = np.concatenate([problem.z0, [beta, problem.eps, T_ref], scale, [rho]])
+    s0 = min(guess.tf, tf_max) / T_ref
+    w0 = np.concatenate(
+        [[s0], (guess.z / scale).ravel(), np.clip(guess.u / beta, -1.0, 1.0)]
+    )  # ravel of (N+1, nx) row-major = vec of the (nx, N+1) column-major block
+    n_w = 1 + nx * (N + 1) + N
+    lbx = np.full(n_w, -np.inf)
+    ubx = np.full(n_w, np.inf)
+    # 0 < tf <= tf_max: a strictly positive floor keeps h = tf / N away from zero.
+    lbx[0], ubx[0] = 1e-6 * tf_max / T_ref, tf_max / T_ref
+    lbx[-N:], ubx[-N:] = -1.0, 1.0
+    n_g = nx * (N + 1) + built.ng
+    start = time.perf_counter()
+    sol = built.solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=np.zeros(n_g), ubg=np.zeros(n_g))
+    elapsed = time.perf_counter() - start
+    st = built.solver.stats()
+    status = str(st.get("return_status", "unknown"))
+    w = np.array(sol["x"]).ravel()
+    lam_g = np.array(sol["lam_g"]).ravel()
+    lam_x = np.array(sol["lam_x"]).ravel()
+    tf = float(w[0] * T_ref)
+    z = (w[1 : 1 + nx * (N + 1)].reshape(N + 1, nx)) * scale
+    u = beta * w[-N:]
+    defect = np.array(built.defects(w, p))
+    max_defect = float(np.max(np.abs(defect))) if np.all(np.isfinite(defect)) else math.inf
+    gT = np.array(problem.terminal_function()(z[-1])).ravel()
+    terminal = float(np.max(np.abs(gT))) if np.all(np.isfinite(gT)) else math.inf
+    # Multipliers -> costate. CasADi's Lagrangian is J + lam_g^T g with J = tf / T_ref and the
+    # constraints scaled by 1/D, so the physical multiplier of "F(z_k) - z_{k+1} = 0" in
+    # tf + sum lam^T (F - z) is T_ref * lam_g / D. Stationarity in z_{k+1} gives the discrete
+    # adjoint lam_{k+1} = Phi_{k+1}^T lam_{k+2}: the multiplier of interval k is the costate at
+    # node k+1 (its right end), and the terminal row gives lam_N = nu grad g(z_N). Stationarity
+    # in z_0 gives lam_0 = -(multiplier of z_0 - z0 = 0).
+    mult = T_ref * lam_g[: nx * (N + 1)].reshape(N + 1, nx) / scale
+    lam = np.vstack([-mult[0], mult[1:]])
+    nu = T_ref * lam_g[nx * (N + 1) :]
+    # Bound multipliers of v = u / beta, rescaled to the bound on u itself.
+    mu_u = T_ref * lam_x[-N:] / beta
+    ipopt_ok = bool(st.get("success", False)) and status in ("Solve_Succeeded",)
+    feasible = (
+        max_defect <= feas_tol
+        and terminal <= feas_tol
+        and tf <= tf_max * (1.0 + 1e-12)
+        and bool(np.all(np.abs(u) <= beta * (1.0 + 1e-9)))
+    )
+    return _Attempt(
+        strategy=strategy,
+        N=N,
+        status=status,
+        ipopt_ok=ipopt_ok,
+        iterations=int(st.get("iter_count", 0)),
+        time=elapsed,
+        tf=tf,
+        z=z,
+        u=u,
+        lam=lam,
+        nu=nu,
+        mu_u=mu_u,
+        max_defect=max_defect,
+        terminal=terminal,
+        feasible=feasible,
+    )
+
+
+# ------------------------------------------------------------------------------ public solver
+def _ipopt_options(tol: float, max_iter: int, max_wall: float) -> tuple[tuple[str, Any], ...]:
+    return tuple(
+        sorted(
+            {
+                "print_level": 0,
+                "sb": "yes",
+                "tol": tol,
+                "constr_viol_tol": tol,
+                "max_iter": max_iter,
+                "max_wall_time": max_wall,
+                # The result must lie inside |u| <= beta and tf <= tf_max, not in IPOPT's
+                # relaxed bounds.
+                "honor_original_bounds": "yes",
+                # Start near the warm start and stay there: a small monotone barrier (the
+                # adaptive rule and mu_init = 0.1 first push the iterate far into the interior,
+                # where the long-horizon shooting blows up), controls allowed to start on
+                # their bounds, and the filter's ceiling on the constraint violation
+                # (theta_max = theta_max_fact * max(1, theta_0)) lowered from 1e4 to 1 so that
+                # steps cannot trade feasibility for a shorter horizon.
+                "mu_strategy": "monotone",
+                "mu_init": 1e-4,
+                "bound_push": 1e-6,
+                "bound_frac": 1e-6,
+                "theta_max_fact": 1.0,
+            }.items()
+        )
+    )
+
+
+def _state_scale(guess: _Guess, problem: Problem) -> np.ndarray:
+    """Per-component state scale: the largest magnitude of the warm start, at least 1."""
+    mag = np.max(np.abs(np.vstack([guess.z, problem.z0])), axis=0)
+    return np.maximum(mag, 1.0)
+
+
+def solve_min_time(
+    problem: Problem,
+    guess: Any = None,
+    *,
+    N: int | None = None,
+    method: Method | None = None,
+    tf_max: float | None = None,
+    tol: float | None = None,
+    max_iter: int | None = None,
+    fallback: bool | None = None,
+    feas_tol: float = _FEAS_TOL,
+) -> OCPResult:
+    """Minimum-time transfer to the terminal set by direct multiple shooting and IPOPT.
+
+    Parameters
+    ----------
+    problem : Problem
+        Model, ``z0``, ``beta``, ``eps``; its ``[direct]`` table may set ``N``, ``substeps``,
+        ``integrator`` (``"rk4"``/``"cvodes"``), ``tf_max``, ``tol``, ``max_iter``,
+        ``fallback``. Explicit arguments win over the table.
+    guess : Trajectory, OCPResult or None
+        Warm start. A feedback ``Trajectory`` (``t``, ``z``, ``u``, ``tf``, optionally ``arcs``
+        and ``sample``) is sampled at the scaled nodes and gives the default ``tf_max`` (its
+        final time, which it proves feasible). ``None``: the feedback law is simulated for an
+        :class:`~acrobot_ocp.dynamics.Acrobot`; other models get a constant guess and need
+        ``tf_max``.
+    N : int
+        Number of control intervals (default 100).
+    method : RK4 or CVODES
+        Integrator over one interval (default ``RK4(substeps=4)``).
+    tf_max : float
+        Upper bound on ``tf``, s.
+    tol : float
+        IPOPT tolerance (``tol`` and ``constr_viol_tol``), default 1e-10.
+    max_iter : int
+        IPOPT iteration cap per attempt (default 400).
+    fallback : bool
+        Run the fallback chain when the direct solve fails (default True).
+    feas_tol : float
+        Acceptance tolerance on the unscaled continuity defects and ``|g(z_N)|``.
+
+    Returns
+    -------
+    OCPResult
+        ``success`` is False with a message when nothing converged; the point returned is
+        then the attempt with the smallest constraint violation.
+
+    Raises
+    ------
+    ValueError
+        Invalid ``N``, ``tf_max``, or a guess without a positive final time.
+
+    Notes
+    -----
+    With ``tau = t / tf`` in ``[0, 1]`` and ``h = tf / N``, the NLP is
+
+    .. math::
+
+        \\min_{tf, z_k, u_k} tf \\quad\\text{s.t.}\\quad z_0 = z0,\\;
+        F_h(z_k, u_k) - z_{k+1} = 0,\\; g(z_N) = 0,\\; |u_k| \\le \\beta,\\;
+        0 < tf \\le tf_{max},
+
+    with ``F_h`` one RK4 (or CVODES) step of ``zdot = f(z) + b u``. Variables are scaled
+    (``tf = T_ref s``, ``z = D zs``, ``u = beta v``). Fallbacks: (1) grid continuation
+    ``N/4 -> N/2 -> N``, each level warm-started by interpolating the previous one; (2) the
+    regularised problem ``tf / T_ref + rho mean(v^2)`` for ``rho = 1e-1, 1e-2, 1e-3``, each
+    seeding the next, then ``rho = 0``. Costates: ``lam_{k+1} = T_ref lam_g[k] / D`` (the
+    continuity multiplier of interval ``k`` is the costate at its right node),
+    ``lam_0 = -`` the multiplier of ``z_0 = z0``, ``nu = T_ref lam_g[terminal]``.
+    """
+    settings = problem.section("direct")
+    N = int(N if N is not None else settings.get("N", 100))
+    if N < 2:
+        raise ValueError(f"N must be an integer >= 2, got {N}")
+    if method is None:
+        integrator = str(settings.get("integrator", "rk4")).lower()
+        if integrator == "rk4":
+            method = RK4(substeps=int(settings.get("substeps", 4)))
+        elif integrator == "cvodes":
+            method = CVODES()
+        else:
+            raise ValueError(f"[direct] integrator must be 'rk4' or 'cvodes', got {integrator!r}")
+    if not isinstance(method, (RK4, CVODES)):
+        raise ValueError(f"method must be RK4(...) or CVODES(...), got {method!r}")
+    tol = float(tol if tol is not None else settings.get("tol", _DEFAULT_TOL))
+    max_iter = int(
+        max_iter if max_iter is not None else settings.get("max_iter", _DEFAULT_MAX_ITER)
+    )
+    fallback = bool(fallback if fallback is not None else settings.get("fallback", True))
+    if tf_max is None and "tf_max" in settings:
+        tf_max = float(settings["tf_max"])
+
+    if guess is None and settings.get("warm_start", "feedback") == "feedback":
+        guess = _feedback_guess(problem)
+    if guess is not None and not isinstance(guess, (_Guess, OCPResult)):
+        if getattr(guess, "success", True) is False:
+            raise ValueError("guess trajectory did not reach the terminal surface (success=False)")
+        if tf_max is None:
+            tf_max = float(guess.tf)
+    elif isinstance(guess, OCPResult) and tf_max is None:
+        tf_max = float(guess.stats.get("tf_max", guess.tf))
+    if tf_max is None:
+        raise ValueError("tf_max is required when no feedback trajectory is given as guess")
+    if not (math.isfinite(tf_max) and tf_max > 0.0):
+        raise ValueError(f"tf_max must be a positive finite time, got {tf_max!r}")
+
+    ipopt = _ipopt_options(tol, max_iter, _MAX_WALL)
+    eps_key = None if _terminal_in_eps_cached(problem.model) else problem.eps
+
+    def build(n: int) -> _Built:
+        return _build(problem.model, n, method, ipopt, eps_key)
+
+    def warm(n: int, source: Any) -> _Guess:
+        if source is None:
+            return _constant_guess(problem, n, tf_max)
+        return _guess_from(source, problem, n)
+
+    def run(n: int, g: _Guess, rho: float, strategy: str) -> _Attempt:
+        return _solve_once(
+            build(n),
+            problem,
+            g,
+            tf_max=tf_max,
+            scale=_state_scale(g, problem),
+            rho=rho,
+            strategy=strategy,
+            feas_tol=feas_tol,
+        )
+
+    attempts: list[_Attempt] = []
+    start = time.perf_counter()
+    g_N = warm(N, guess)
+    first = run(N, g_N, 0.0, "direct")
+    attempts.append(first)
+    accepted = first if (first.ipopt_ok and first.feasible) else None
+
+    if accepted is None and fallback:
+        # (1) Grid continuation: coarse grids converge from cruder starts; each level seeds
+        # the next by interpolation.
+        levels = [n for n in (N // 4, N // 2) if n >= 4] + [N]
+        src: Any = guess
+        for n in levels:
+            a = run(n, warm(n, src), 0.0, "grid-continuation")
+            attempts.append(a)
+            if not a.feasible:
+                break
+            src = _Guess(a.tf, a.z, a.u)
+        else:
+            if attempts[-1].ipopt_ok:
+                accepted = attempts[-1]
+    if accepted is None and fallback:
+        # (2) Regularised homotopy: the smooth problems are easier; each seeds the next.
+        src = guess
+        for rho in (1e-1, 1e-2, 1e-3, 0.0):
+            a = run(N, warm(N, src), rho, "regularised-homotopy")
+            attempts.append(a)
+            if a.feasible:
+                src = _Guess(a.tf, a.z, a.u)
+        last = attempts[-1]
+        if last.ipopt_ok and last.feasible:
+            accepted = last
+
+    total = time.perf_counter() - start
+    iterations = sum(a.iterations for a in attempts)
+    if accepted is not None:
+        chosen, success, strategy = accepted, True, accepted.strategy
+        message = (
+            f"{strategy}: tf = {chosen.tf:.10g} s (tf_max {tf_max:.10g}), max defect "
+            f"{chosen.max_defect:.2e}, |g(z_N)| {chosen.terminal:.2e}"
+        )
+        if len(attempts) > 1:
+            message += "; earlier attempts: " + ", ".join(
+                f"{a.strategy}/N={a.N}: {a.status}" for a in attempts if a is not chosen
+            )
+    else:
+        # Nothing converged: the attempt with the smallest violation (feasible ones first,
+        # then the fastest), flagged as a failure.
+        at_N = [a for a in attempts if a.N == N] or attempts
+        chosen = min(at_N, key=lambda a: (not a.feasible, max(a.max_defect, a.terminal), a.tf))
+        success, strategy = False, "best-iterate"
+        tried = ", ".join(f"{a.strategy}/N={a.N}: {a.status}" for a in attempts)
+        message = (
+            f"IPOPT did not converge ({tried}); "
+            f"returning the least-violating iterate: tf = {chosen.tf:.6g} s, max defect "
+            f"{chosen.max_defect:.2e}, |g(z_N)| {chosen.terminal:.2e}"
+        )
+        if any(a.status == "Infeasible_Problem_Detected" for a in attempts):
+            message += (
+                f"; IPOPT reports the problem locally infeasible: the terminal set may be "
+                f"unreachable within tf_max = {tf_max:.6g} s with |u| <= {problem.beta:g}"
+            )
+    return OCPResult(
+        problem=problem,
+        N=N,
+        t_nodes=np.linspace(0.0, chosen.tf, N + 1),
+        z_nodes=chosen.z,
+        u=chosen.u,
+        tf=chosen.tf,
+        lam_nodes=chosen.lam,
+        nu=chosen.nu,
+        mu_u=chosen.mu_u,
+        status=chosen.status,
+        success=success,
+        message=message,
+        iterations=iterations,
+        solve_time=total,
+        stats={
+            "tf_max": tf_max,
+            "tf_guess": g_N.tf,
+            "max_defect": chosen.max_defect,
+            "terminal_residual": chosen.terminal,
+            "method": repr(method),
+            "attempts": [a.summary() for a in attempts],
+        },
+        strategy=strategy,
+    )
+
+
+@lru_cache(maxsize=32)
+def _terminal_in_eps_cached(model: ControlAffineModel) -> bool:
+    return _terminal_in_eps(model) is not None
+
+
+def _feedback_guess(problem: Problem) -> Any:
+    """The feedback trajectory of the energy law (acrobot only), or None for other models."""
+    from .dynamics import Acrobot
+
+    if not isinstance(problem.model, Acrobot):
+        return None
+    from .simulate import simulate  # the feedback simulator; imported late (optional module)
+
+    return simulate(problem)
