@@ -296,10 +296,72 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0 if result.status == "complete" else 1
 
 
+# ------------------------------------------------------------------------------------ simulate
+def _add_simulate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "simulate",
+        help="simulate the energy-based swing-up (event-exact), optionally with LQR balance",
+        description="Simulate the energy law u = -beta sign(Ehat chi) (global law: delta-kick "
+        "on B) with exactly located switches until the surface Ehat = -eps; with --balance, "
+        "coast with u = 0 until the LQR catch region and balance upright. Prints tf, the "
+        "switches, S(z(tf)) and the catch time; writes the Fig. 2-style figure to DIR.",
+    )
+    p.add_argument("problem", help="problem TOML (path or a name in problems/)")
+    p.add_argument("--balance", action="store_true", help="coast and catch with the LQR")
+    p.add_argument("--law", choices=("global", "reduced"), help="energy law (default global)")
+    p.add_argument("--max-time", type=float, metavar="T", help="simulated time limit, s")
+    p.add_argument("--out", metavar="DIR", default=".", help="figure folder (default: .)")
+    p.add_argument("--json", metavar="FILE", help="write the result as JSON")
+    p.add_argument("--animate", action="store_true", help="also write a GIF of the links")
+    p.add_argument("--no-figure", action="store_true", help="do not write the figure")
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from .problem import load_problem
+    from .simulate import simulate
+
+    problem = load_problem(args.problem)
+    traj = simulate(problem, law=args.law, balance=args.balance or None, max_time=args.max_time)
+    print(
+        f"{problem.name}: z0 = {np.array2string(problem.z0, precision=6)}, beta = "
+        f"{problem.beta:g}, eps = {problem.eps:g}, law = {traj.law}"
+    )
+    print(f"reason: {traj.reason} ({traj.message})")
+    print(f"tf = {traj.tf:.12g} s" + ("" if np.isfinite(traj.tf) else " (surface not reached)"))
+    print(f"switches: {traj.n_switches}")
+    for k, ts in enumerate(traj.switch_times, start=1):
+        print(f"  t_s{k} = {ts:.12g} s")
+    print(f"S(z(tf)) = Ehat + eps = {traj.S_tf():.3e} J")
+    if args.balance:
+        t_catch = traj.phase_times.get("balance")
+        print("catch: " + (f"t = {t_catch:.9g} s" if t_catch is not None else "never"))
+    if args.json:
+        _write_json(
+            args.json, {"problem": problem.to_dict(), "feedback": traj.to_dict(samples=True)}
+        )
+        print(f"json: {args.json}")
+    out = Path(args.out)
+    if not args.no_figure:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        out.mkdir(parents=True, exist_ok=True)
+        path = out / f"{problem.name}_trajectory.png"
+        traj.plot().savefig(path, dpi=120)
+        print(f"figure: {path}")
+    if args.animate:
+        from .plots import animate
+
+        gif = animate(traj, out / f"{problem.name}_trajectory.gif")
+        print(f"animation: {gif}")
+    return 0 if traj.success else 1
+
+
 _VERBS: list[
     tuple[str, Callable[[argparse._SubParsersAction], None], Callable[[argparse.Namespace], int]]
 ] = [
     ("model", _add_model, _cmd_model),
+    ("simulate", _add_simulate, _cmd_simulate),
     ("sweep", _add_sweep, _cmd_sweep),
     ("verify", _add_verify, _cmd_verify),
     ("table1", _add_table1, _cmd_table1),
