@@ -613,15 +613,19 @@ def _cell(value: Any) -> Any:
 
 
 def _convert_column(values: Sequence[str]) -> list[Any]:
-    """Type a CSV column back: bool, int or float when every non-empty cell parses, else str."""
+    """Type a CSV column back: bool, int or float when every non-empty cell parses, else str.
+
+    Empty cells (a failed point's missing values) are ``None`` in bool and text columns and
+    NaN in numeric ones.
+    """
     present = [v for v in values if v != ""]
     if present and all(v in ("True", "False") for v in present):
         return [None if v == "" else v == "True" for v in values]
-    try:
-        ints = [None if v == "" else int(v) for v in values]
-        return ints
-    except ValueError:
-        pass
+    if len(present) == len(values):  # an int column only without gaps (else floats with NaN)
+        try:
+            return [int(v) for v in values]
+        except ValueError:
+            pass
     try:
         return [math.nan if v == "" else float(v) for v in values]
     except ValueError:
@@ -824,20 +828,50 @@ def _iter_serial(fn, todo):
         yield _run_point(fn, point)
 
 
-def _iter_processes(fn, todo, workers):
+def _process_context():
+    """``fork`` when it is safe, else ``spawn``.
+
+    A forked worker inherits the parent's built models (the sympy derivation and code
+    generation take seconds per process), but fork is only safe when no other Python thread
+    exists (tqdm's monitor, a Dask client or a Jupyter kernel's threads may hold a lock at the
+    fork and deadlock the child) and no OpenMP runtime is loaded (GNU OpenMP pools do not
+    survive a fork). OpenBLAS's native threads are fork-safe (it re-creates them in the child
+    with ``pthread_atfork``). Anywhere else, spawned workers rebuild the model once each.
+    """
     import multiprocessing
+    import threading
+
+    if threading.active_count() == 1 and "fork" in multiprocessing.get_all_start_methods():
+        try:
+            with open("/proc/self/maps") as fh:
+                maps = fh.read()
+        except OSError:  # not Linux: do not guess
+            maps = "libgomp"
+        if "libgomp" not in maps and "libiomp" not in maps:
+            return multiprocessing.get_context("fork")
+    return multiprocessing.get_context("spawn")
+
+
+def _iter_processes(fn, todo, workers):
+    """Start the pool and submit every point now (before any progress-bar thread exists),
+    then yield the results as they complete."""
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    # spawn, not fork: the parent may hold threads (tqdm's monitor, a Dask client) and CasADi
-    # state that a fork would copy mid-operation; workers rebuild the model once each.
-    ctx = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=_process_context())
     try:
         futures = [pool.submit(_run_point, fn, p) for p in todo]
-        for fut in as_completed(futures):
-            yield fut.result()
-    finally:
+    except BaseException:
         pool.shutdown(wait=True, cancel_futures=True)
+        raise
+
+    def results():
+        try:
+            for fut in as_completed(futures):
+                yield fut.result()
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+    return results()
 
 
 def _iter_dask(fn, todo, workers, scheduler):
@@ -866,6 +900,17 @@ def _iter_dask(fn, todo, workers, scheduler):
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _bar_class():
+    from tqdm import tqdm
+
+    class _Bar(tqdm):
+        # No monitor thread: a forked process pool must start from a single-threaded parent
+        # (see _process_context), and the monitor only tunes the refresh interval.
+        monitor_interval = 0
+
+    return _Bar
 
 
 def run_sweep(
@@ -925,8 +970,6 @@ def run_sweep(
     evaluated by the same function from the same plain data, and the table is read back
     sorted by point index.
     """
-    from tqdm import tqdm
-
     if not isinstance(spec, SweepSpec):
         if isinstance(spec, Mapping):
             spec = sweep_spec_from_dict(spec)
@@ -983,7 +1026,14 @@ def run_sweep(
     if header is not None:
         fh = path.open("a", newline="")
         writer = csv.writer(fh)
-    bar = tqdm(
+    # The workers start here, before the progress bar (and its monitor thread) exists.
+    if backend == "serial":
+        stream = _iter_serial(point_fn, todo)
+    elif backend == "processes":
+        stream = _iter_processes(point_fn, todo, workers) if todo else iter(())
+    else:
+        stream = _iter_dask(point_fn, todo, workers, scheduler) if todo else iter(())
+    bar = _bar_class()(
         total=len(spec.points),
         initial=len(done),
         desc=spec.name,
@@ -992,12 +1042,6 @@ def run_sweep(
         disable=not progress,
         smoothing=0.1,
     )
-    if backend == "serial":
-        stream = _iter_serial(point_fn, todo)
-    elif backend == "processes":
-        stream = _iter_processes(point_fn, todo, workers) if todo else iter(())
-    else:
-        stream = _iter_dask(point_fn, todo, workers, scheduler) if todo else iter(())
     point_of = {p["id"]: p for p in spec.points}
     errors = 0
     try:
