@@ -49,6 +49,8 @@ SETTINGS_KEYS: dict[str, frozenset[str]] = {
             "catch_level",
             "law",
             "max_step",
+            "hold_time",
+            "kick_duration",
         }
     ),
     "direct": frozenset(

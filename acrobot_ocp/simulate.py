@@ -443,9 +443,11 @@ def _resolve_law(law: EnergyLaw | str | None, settings: Mapping[str, Any]) -> En
     if isinstance(law, (GlobalEnergyLaw, ReducedEnergyLaw)):
         return law
     name = law if law is not None else settings.get("law", "global")
-    tol = float(settings.get("on_B_tol", 1e-6))
     if name == "global":
-        return GlobalEnergyLaw(on_B_tol=tol)
+        return GlobalEnergyLaw(
+            on_B_tol=_option("on_B_tol", None, settings, 1e-6),
+            kick_duration=_option("kick_duration", None, settings, 0.1),
+        )
     if name == "reduced":
         return ReducedEnergyLaw()
     raise ValueError(f"unknown energy law {name!r}; use 'global', 'reduced' or a law object")
@@ -461,7 +463,7 @@ def _resolve_balance(
         raise ValueError(f"balance must be true or false, got {flag!r}")
     if not flag:
         return None
-    kwargs = {k: settings[k] for k in ("Q", "R", "catch_level") if k in settings}
+    kwargs = {k: settings[k] for k in ("Q", "R", "catch_level", "hold_time") if k in settings}
     return LQRBalance(**kwargs)
 
 
@@ -503,6 +505,11 @@ def simulate(
     rhs : {"scalar", "numpy"}
         Right-hand side back end: the generated scalar ``math`` functions (fast) or the
         vectorised NumPy function on a ``(1, 4)`` batch (the benchmark baseline).
+
+    The ``[feedback]`` table of a problem file may hold ``law``, ``on_B_tol``,
+    ``kick_duration`` (see :class:`~acrobot_ocp.feedback.GlobalEnergyLaw`), ``balance``,
+    ``Q``, ``R``, ``catch_level``, ``hold_time`` (see :class:`~acrobot_ocp.feedback.LQRBalance`),
+    ``max_time``, ``max_switches``, ``rtol``, ``atol`` and ``max_step``.
 
     Returns
     -------

@@ -212,6 +212,22 @@ def test_settings_table_is_used(tmp_path):
 
 
 # ------------------------------------------------------------------------ coast and balance
+def test_balance_settings_from_file(tmp_path):
+    path = tmp_path / "p.toml"
+    path.write_text(
+        'z0 = ["pi", 0.0, 0.0, 1.0]\nbeta = 4.0\n[feedback]\nbalance = true\n'
+        "hold_time = 1.5\ncatch_level = 10.0\nQ = [10.0, 10.0, 1.0, 1.0]\nR = 1\n"
+        "kick_duration = 0.2\n"
+    )
+    tr = simulate(load_problem(path))
+    assert tr.reason == "caught"
+    assert tr.t_end == pytest.approx(tr.phase_times["balance"] + 1.5, abs=1e-12)
+    assert tr.lqr is not None and tr.lqr.catch_level == 10.0
+    assert simulate(load_problem(path), balance=False).reason == "reached_surface"
+    tr = simulate(load_problem(path).replace(z0=np.array([np.pi, 0.0, 0.0, 0.0])), balance=False)
+    assert tr.arcs[0].kind == "kick" and tr.arcs[0].t1 == pytest.approx(0.2)
+
+
 def test_coast_conserves_energy_and_case2_is_caught():
     p = load_problem("table1_case2.toml")
     tr = simulate(p, balance=True)
