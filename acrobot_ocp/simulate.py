@@ -701,7 +701,15 @@ def _energy_phase(
 
             switch_event.terminal = True  # type: ignore[attr-defined]
             switch_event.direction = -1  # type: ignore[attr-defined]
-            events = [surface_event, switch_event]
+
+            # Local minima of σ s (zeros of its rate, direction +1), recorded but not stopping:
+            # a double zero of s inside one step shows no sign change at the step ends, but its
+            # minimum between them is negative.
+            def rate_event(_t: float, y: np.ndarray, sig: float = sig, u: float = u) -> float:
+                return sig * switching_rate(model, y, u)
+
+            rate_event.direction = 1  # type: ignore[attr-defined]
+            events = [surface_event, switch_event, rate_event]
             t_stop = run.max_time
 
         def rhs_fn(_t: float, y: np.ndarray, u: float = u) -> np.ndarray:
@@ -713,7 +721,8 @@ def _energy_phase(
         if res.status == -1:
             run._last = (t, z, u)
             return "integration_failed", f"solve_ivp failed: {res.message}", t, z
-        if res.status == 1 and res.t_events[0].size:
+        missed = _missed_switch(res, s_of, float(new_sigma or 0), t) if kind == "bang" else None
+        if res.status == 1 and res.t_events[0].size and missed is None:
             # The surface, located on the dense output.
             t_ev = float(res.t_events[0][0])
             t_prev = float(res.t[-2]) if res.t.size > 1 else t
@@ -728,11 +737,16 @@ def _energy_phase(
                 t_ev,
                 z_ev,
             )
-        if res.status == 1 and len(res.t_events) > 1 and res.t_events[1].size:
-            t_ev = float(res.t_events[1][0])
-            t_prev = float(res.t[-2]) if res.t.size > 1 else t
+        if missed is not None or (
+            res.status == 1 and len(res.t_events) > 1 and res.t_events[1].size
+        ):
             sig = float(new_sigma)  # type: ignore[arg-type]
-            t_ev = _refine(lambda tt, sol=res.sol, sg=sig: sg * s_of(sol(tt)), t_prev, t_ev)
+            if missed is not None:
+                t_ev = missed
+            else:
+                t_ev = float(res.t_events[1][0])
+                t_prev = float(res.t[-2]) if res.t.size > 1 else t
+                t_ev = _refine(lambda tt, sol=res.sol, sg=sig: sg * s_of(sol(tt)), t_prev, t_ev)
             z_ev = np.asarray(res.sol(t_ev), dtype=float)
             run.add_arc(res, t_ev, u, "energy", kind)
             if len(run.switches) >= max_switches:
@@ -759,6 +773,37 @@ def _energy_phase(
             continue
         run.events.append(Event(t, "max_time", z.copy()))
         return "max_time", f"max_time = {run.max_time} s reached in the energy phase", t, z
+
+
+def _missed_switch(
+    res: Any, s_of: Callable[[np.ndarray], float], sig: float, t0: float
+) -> float | None:
+    """First zero of ``σ s`` that solve_ivp's sign test at the step ends could not see.
+
+    Checks the local minima of ``σ s`` (the third event) before the arc's terminal event; a
+    negative minimum means ``s`` crossed zero twice within one step. Returns the first crossing
+    (brentq on the dense output) or ``None``.
+    """
+    if len(res.t_events) < 3 or not res.t_events[2].size:
+        return None
+    t_stop = float(res.t[-1])
+    for t_min in res.t_events[2]:
+        if t_min >= t_stop:
+            break
+        if sig * s_of(res.sol(t_min)) < 0.0:
+            steps = res.t[res.t < t_min]
+            t_a = next((float(ts) for ts in steps[::-1] if sig * s_of(res.sol(ts)) > 0.0), t0)
+            return float(
+                brentq(
+                    lambda tt: sig * s_of(res.sol(tt)),
+                    t_a,
+                    float(t_min),
+                    xtol=1e-16,
+                    rtol=4 * np.finfo(float).eps,
+                    maxiter=200,
+                )
+            )
+    return None
 
 
 def _start_sign(model: Acrobot, z: np.ndarray, s0: float, beta: float) -> int:

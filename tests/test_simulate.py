@@ -352,3 +352,38 @@ def test_bad_settings_value(tmp_path):
     path.write_text('z0 = ["pi", 0, 0.5, 0.5]\nbeta = 4.0\n[feedback]\nrtol = "tight"\n')
     with pytest.raises(ValueError, match="rtol"):
         simulate(load_problem(path))
+
+
+# ------------------------------------------------------------- guards (safety nets)
+def test_missed_double_zero_inside_one_step_is_found():
+    """A double zero of s between two step ends is found from the negative minimum."""
+    from types import SimpleNamespace
+
+    from acrobot_ocp.simulate import _missed_switch
+
+    def sol(t):
+        return np.array([(np.asarray(t) - 1.0) ** 2 - 0.01, 0.0, 0.0, 0.0])
+
+    res = SimpleNamespace(
+        t=np.array([0.0, 2.0]), t_events=[np.array([]), np.array([]), np.array([1.0])], sol=sol
+    )
+    t = _missed_switch(res, lambda y: float(y[0]), 1.0, 0.0)
+    assert t == pytest.approx(0.9, abs=1e-14)
+    # a positive minimum is no crossing
+    res.sol = lambda t: np.array([(np.asarray(t) - 1.0) ** 2 + 0.01, 0.0, 0.0, 0.0])
+    assert _missed_switch(res, lambda y: float(y[0]), 1.0, 0.0) is None
+
+
+def test_sliding_is_reported(problem, monkeypatch):
+    """Sliding cannot happen below the upright energy (see test_feedback); if the new control
+    pushed s back at a switch, the simulator stops with reason "sliding" instead of looping."""
+    import acrobot_ocp.simulate as sim
+
+    real = sim.switching_rate
+    tr_ok = simulate(problem)
+    monkeypatch.setattr(sim, "switching_rate", lambda model, z, u: float(u))
+    tr = simulate(problem)
+    assert tr.reason == "sliding" and not tr.success
+    assert tr.events[-1].kind == "sliding"
+    assert tr.t_end == pytest.approx(tr_ok.switch_times[0], abs=1e-9)
+    monkeypatch.setattr(sim, "switching_rate", real)
