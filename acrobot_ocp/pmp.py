@@ -395,6 +395,12 @@ class PMPReport:
     costate_rel_diff : float or None
         For a direct solution: ``max_k |lam_ocp(t_k) - lam(t_k)| / max_k |lam(t_k)|`` between
         its multiplier costates and the STM costate at its nodes.
+    costate_scale, costate_rel_diff_scaled : float or None
+        The factor ``c`` that best fits ``lam_ocp ~ c lam`` (least squares over the nodes) and
+        the relative difference after that scaling. The two costates differ in normalisation
+        when the solution is no exact extremal: ``lam(tf)`` here makes ``H(tf) = -1``, while
+        the NLP's stationarity in ``tf`` makes the time average of its discrete ``H`` equal
+        ``-1``; on a non-constant ``H`` (a misplaced switch) these differ by a factor.
     t, lam, H, s_a, s, u : numpy.ndarray
         Dense samples for plots: ``(n,)``, ``(n, nx)``, ``(n,)``, ``(n,)``, ``(n,)`` or empty,
         ``(n,)``; each arc is sampled including both ends, so a jump of ``H`` at a switch shows.
@@ -433,6 +439,8 @@ class PMPReport:
     n_switches: int = 0
     u_tf: float = float("nan")
     costate_rel_diff: float | None = None
+    costate_scale: float | None = None
+    costate_rel_diff_scaled: float | None = None
     t: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     lam: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)), repr=False)
     H: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
@@ -480,7 +488,8 @@ class PMPReport:
         lines.append(f"sign agreement u = -beta sign(lam4): {100 * self.sign_agreement:.6g} %")
         if self.costate_rel_diff is not None:
             lines.append(
-                f"multiplier vs STM costate, relative difference: {self.costate_rel_diff:.3g}"
+                f"multiplier vs STM costate, relative difference: {self.costate_rel_diff:.3g} "
+                f"(best scale {self.costate_scale:.6g}, then {self.costate_rel_diff_scaled:.3g})"
             )
         verdict = "satisfied" if self.satisfied else "NOT satisfied"
         lines.append(f"PMP {verdict}: max residual {self.max_residual:.3g} (tol {self.tol:g})")
@@ -849,14 +858,18 @@ def verify(
     }
     max_residual = max(residuals.values())
 
-    costate_rel_diff = None
+    costate_rel_diff = costate_scale = costate_rel_diff_scaled = None
     if arcs.lam_nodes is not None and arcs.t_nodes is not None and arcs.lam_nodes.size:
         lam_ocp = np.asarray(arcs.lam_nodes, dtype=float).reshape(-1, nx)
         if lam_ocp.shape[0] == arcs.t_nodes.size:
             lam_ref = np.array([flow.Phi(t) @ lam_tf for t in arcs.t_nodes])
             scale = float(np.max(np.linalg.norm(lam_ref, axis=1)))
-            diff = float(np.max(np.linalg.norm(lam_ocp - lam_ref, axis=1)))
-            costate_rel_diff = diff / scale if scale > 0 else float("inf")
+            if scale > 0 and np.all(np.isfinite(lam_ocp)):
+                diff = float(np.max(np.linalg.norm(lam_ocp - lam_ref, axis=1)))
+                costate_rel_diff = diff / scale
+                costate_scale = float(np.sum(lam_ocp * lam_ref) / np.sum(lam_ref * lam_ref))
+                diff_c = np.max(np.linalg.norm(lam_ocp - costate_scale * lam_ref, axis=1))
+                costate_rel_diff_scaled = float(diff_c) / (abs(costate_scale) * scale)
 
     if p == 0:
         status = "no_switching"
@@ -904,6 +917,8 @@ def verify(
         n_switches=p,
         u_tf=u_tf,
         costate_rel_diff=costate_rel_diff,
+        costate_scale=costate_scale,
+        costate_rel_diff_scaled=costate_rel_diff_scaled,
         t=t_s,
         lam=lam_s,
         H=H_s,

@@ -398,3 +398,45 @@ def test_trajectory_with_empty_energy_phase_is_too_short():
     problem = load_problem("table1_case1.toml").replace(z0=np.array([0.01, 0.0, 0.0, 0.0]))
     report = verify(problem, simulate(problem))
     assert report.status == "too_short"
+
+
+# ------------------------------------------------------------ direct solutions (ocp.py)
+def _direct_reports(problem, Ns, **kwargs):
+    solve_min_time = pytest.importorskip("acrobot_ocp.ocp").solve_min_time
+    out = []
+    for N in Ns:
+        result = solve_min_time(problem, N=N, **kwargs)
+        assert result.success, result.message
+        out.append((result, verify(problem, result)))
+    return out
+
+
+def test_direct_costates_converge_to_the_stm_costate_double_integrator():
+    # From (0.25, 1) the switch sits at t_s / tf = 0.683..., never on a grid node, so the
+    # direct solution is a non-extremal that converges as N grows -- and so do its costates.
+    z0 = (0.25, 1.0)
+    opt = double_integrator_optimum(z0, 1.0)
+    runs = _direct_reports(di_problem(z0), (50, 100, 200), tf_max=10.0)
+    raw = [r.costate_rel_diff for _, r in runs]
+    scaled = [r.costate_rel_diff_scaled for _, r in runs]
+    tf_err = [res.tf - opt.tf for res, _ in runs]
+    assert all(r.source == "direct" for _, r in runs)
+    assert raw[0] > raw[1] > raw[2] and raw[2] < 5e-3
+    assert scaled[0] > scaled[1] > scaled[2] and scaled[2] < 1e-5
+    assert all(e >= -1e-9 for e in tf_err) and tf_err[0] > tf_err[1] > tf_err[2]
+    # Verdict: the direct solution is close to, but not, an extremal.
+    assert runs[-1][1].max_residual < 0.05 and not runs[-1][1].satisfied
+
+
+@pytest.mark.heavy
+def test_direct_costates_converge_on_table1_case3():
+    problem = load_problem("table1_case3.toml")
+    guess = pytest.importorskip("acrobot_ocp.simulate").simulate(problem)
+    runs = _direct_reports(problem, (50, 100, 200), guess=guess)
+    scaled = [r.costate_rel_diff_scaled for _, r in runs]
+    assert scaled[0] > scaled[1] > scaled[2] and scaled[2] < 1e-5
+    for _, r in runs:
+        # The unscaled difference is the normalisation: H(tf) = -1 here, mean H = -1 in the
+        # NLP; on the direct solution H is not constant (its switch sits on a grid node).
+        assert r.costate_rel_diff == pytest.approx(abs(r.costate_scale - 1.0), rel=0.1)
+        assert r.n_switches == 1
