@@ -82,6 +82,7 @@ COMPARE_COLUMNS: tuple[str, ...] = (
     "tf_feedback",
     "switches_feedback",
     "tf_direct",
+    "direct_success",
     "tf_optimal",
     "switches_optimal",
     "gap_percent",
@@ -723,12 +724,12 @@ class SweepResult:
         return self.columns[name]
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain data: the spec, the counts and the table as a list of records."""
+        """Plain data: the spec, the counts and the table as a list of records (NaN -> None)."""
         return {
             "spec": self.spec.to_dict(),
             "path": str(self.path),
             "header": list(self.header),
-            "records": [dict(r) for r in self.records],
+            "records": [{k: _json_value(v) for k, v in r.items()} for r in self.records],
             "n_points": len(self.spec.points),
             "n_computed": self.n_computed,
             "n_resumed": self.n_resumed,
@@ -769,6 +770,13 @@ class SweepResult:
         if kind == "switches":
             return plots.plot_switch_histogram(self, ax=ax, fig=fig)
         raise ValueError(f"kind must be 'heatmap', 'gap_vs_beta' or 'switches', got {kind!r}")
+
+
+def _json_value(value: Any) -> Any:
+    """NaN/inf (missing values of failed points) as ``None``: strict JSON has no NaN."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
 
 
 def _summarise(

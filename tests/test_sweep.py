@@ -325,7 +325,7 @@ def test_identical_numbers_on_every_backend(tmp_path):
 def test_result_object_round_trip_and_plots(tmp_path):
     res = run_sweep(spec16(), tmp_path, point_fn=energy_point, progress=False)
     assert isinstance(res, SweepResult)
-    data = json.loads(json.dumps(res.to_dict()))
+    data = json.loads(json.dumps(res.to_dict(), allow_nan=False))
     assert data["status"] == "complete" and data["n_points"] == 16
     assert len(data["records"]) == 16 and data["records"][3]["index"] == 3
     E0 = res.column("E0")
@@ -353,7 +353,11 @@ def test_cli_sweep_runs_and_resumes(tmp_path, capsys):
     assert cli.main(["sweep", str(spec_path), "--out", str(out), "--no-progress"]) == 0
     text = capsys.readouterr().out
     assert "2/2 points" in text and str(out / "results.csv") in text
-    assert cli.main(["sweep", str(spec_path), "--out", str(out), "--no-progress"]) == 0
-    assert "0 computed by this run, 2 resumed" in capsys.readouterr().out
+    assert cli.main(["sweep", str(spec_path), "--out", str(out), "--no-progress", "--figures"]) == 0
+    text = capsys.readouterr().out
+    assert "0 computed by this run, 2 resumed" in text and "tf_feedback: min" in text
+    # Two beta values and no swept state: the beta figure and the histogram, no heat map.
+    assert (out / "gap_vs_beta.png").exists() and (out / "switches.png").exists()
+    assert not (out / "heatmap.png").exists()
     assert cli.main(["sweep", str(spec_path), "--backend", "serial", "--scheduler", "x"]) == 2
     assert os.path.exists(out / "sweep.json")
