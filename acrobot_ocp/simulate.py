@@ -336,7 +336,8 @@ class _Run:
     us: list[np.ndarray] = field(default_factory=list)
     events: list[Event] = field(default_factory=list)
     switches: list[float] = field(default_factory=list)
-    nfev: int = 0
+    # (t, z, u) of the latest point reached: the closing sample of the trajectory.
+    _last: tuple[float, np.ndarray, float] = (0.0, np.zeros(4), 0.0)
 
     def drift(self) -> Callable[[np.ndarray], np.ndarray]:
         fns = self.model.functions
@@ -374,13 +375,15 @@ class _Run:
         kind: str,
         u_of_z: Callable[[np.ndarray], float] | None = None,
     ) -> Arc:
-        t = np.asarray(res.t, dtype=float)
-        t = t[t <= t1]
+        # The integrator's own step values (the dense output is less accurate between them),
+        # plus the end point from the dense output when the arc ends inside a step.
+        mask = np.asarray(res.t) <= t1
+        t = np.asarray(res.t, dtype=float)[mask]
+        z = np.asarray(res.y, dtype=float)[:, mask].T
+        sol = res.sol
         if t.size == 0 or t[-1] < t1:
             t = np.append(t, t1)
-        sol = res.sol
-        z = np.asarray(sol(t)).T.reshape(-1, 4)
-        z[0] = res.y[:, 0]
+            z = np.vstack([z, np.asarray(sol(t1), dtype=float)[None, :]])
         arc = Arc(float(t[0]), float(t1), u, phase, sol, kind)
         # Samples [t0, t1): the end point belongs to the next arc (right-continuous control).
         self.arcs.append(arc)

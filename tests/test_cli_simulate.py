@@ -73,8 +73,8 @@ def test_simulate_verb_failure_status_and_bad_input(tmp_path, capsys):
     proc = run_cli("simulate", str(bad), "--no-figure")
     assert proc.returncode == 2
     assert "beta must be a positive" in proc.stderr and "Traceback" not in proc.stderr
-    proc = run_cli("simulate", str(tmp_path / "missing.toml"), "--no-figure")
-    assert proc.returncode == 2 and "no such problem file" in proc.stderr
+    assert main(["simulate", str(tmp_path / "missing.toml"), "--no-figure"]) == 2
+    assert "no such problem file" in capsys.readouterr().err
 
 
 def test_animation_gif(tmp_path):
