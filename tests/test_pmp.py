@@ -223,6 +223,49 @@ def test_wrong_switch_on_the_acrobot_is_seen(acrobot_case):
     assert report.residuals["H"] > 1e-3
 
 
+def _case3_tf(problem, ts):
+    """First time on S = 0 after u = +4 on [0, ts] and u = -4 afterwards (exact events)."""
+    model = problem.model
+    z = solve_ivp(lambda _t, y: model.f(y, 4.0), (0.0, ts), problem.z0, **TIGHT).y[:, -1]
+
+    def surface(_t, y):
+        return model.Ehat(y) + problem.eps
+
+    surface.terminal = True
+    surface.direction = 1
+    sol = solve_ivp(lambda _t, y: model.f(y, -4.0), (ts, ts + 3.0), z, events=surface, **TIGHT)
+    return float(sol.t_events[0][0])
+
+
+def test_acrobot_one_switch_extremal_passes_and_a_shifted_switch_fails():
+    # Table I case 3: the best single switch (+4 then -4), found by minimising tf over the
+    # switching time -- with no costate -- is an extremal: the checks pass on it.
+    from scipy.optimize import minimize_scalar
+
+    problem = load_problem("table1_case3.toml")
+    best = minimize_scalar(
+        lambda ts: _case3_tf(problem, ts),
+        bounds=(1.15, 1.35),
+        method="bounded",
+        options={"xatol": 1e-10},
+    )
+    ts, tf = float(best.x), float(best.fun)
+    assert tf < 2.40  # faster than the energy law (2.4084 s)
+    report = verify(problem, [(0.0, ts, 4.0), (ts, tf, -4.0)], tol=1e-5)
+    assert report.satisfied, report.message
+    assert abs(report.lam4_at_switches[0]) < 1e-6  # ts is known to ~1e-8 from the minimiser
+    assert report.switch_time_gaps[0] < 1e-6
+    assert report.sign_agreement > 1.0 - 1e-6
+    # The same structure with the switch 2 ms late (and its own tf on S = 0) fails.
+    late = ts + 2e-3
+    wrong = verify(problem, [(0.0, late, 4.0), (late, _case3_tf(problem, late), -4.0)], tol=1e-5)
+    assert wrong.terminal_residual < 1e-8
+    assert not wrong.satisfied
+    assert abs(wrong.lam4_at_switches[0]) > 1e-3
+    # The zero of lam4 moves a little with the trajectory, so the gap is near, not at, 2 ms.
+    assert 1e-3 < wrong.switch_time_gaps[0] < 3e-3
+
+
 # ------------------------------------------------------------------------------ degenerate
 def test_no_switching_is_vacuous_not_an_error():
     # From the switching curve the optimum is one arc: all checks still pass.
