@@ -361,3 +361,75 @@ def test_cli_sweep_runs_and_resumes(tmp_path, capsys):
     assert not (out / "heatmap.png").exists()
     assert cli.main(["sweep", str(spec_path), "--backend", "serial", "--scheduler", "x"]) == 2
     assert os.path.exists(out / "sweep.json")
+
+
+# -------------------------------------------------------------------------------------- plots
+def _synthetic_table():
+    """A 3 x 2 grid of (z1, z3) at two beta values, with one failed point (NaN gap)."""
+    rows = []
+    for z1 in (3.0, 3.2, 3.4):
+        for z3 in (-0.5, 0.5):
+            for beta in (3.0, 5.0):
+                gap = 10 * z1 + z3 + beta
+                rows.append(
+                    {
+                        "z1": z1,
+                        "z3": z3,
+                        "beta": beta,
+                        "gap_percent": gap,
+                        "switches_feedback": 4 if beta == 3.0 else 2,
+                        "switches_optimal": 3,
+                    }
+                )
+    rows[0]["gap_percent"] = math.nan
+    return rows
+
+
+def test_gap_heatmap_cells_are_means_per_cell():
+    from acrobot_ocp.plots import plot_gap_heatmap
+
+    rows = _synthetic_table()
+    fig = plot_gap_heatmap(rows, x="z1", y="z3")
+    mesh = fig.axes[0].collections[0]
+    grid = np.ma.filled(mesh.get_array(), np.nan).reshape(2, 3)  # rows: z3, columns: z1
+    want = np.array([[10 * z1 + z3 + 4.0 for z1 in (3.0, 3.2, 3.4)] for z3 in (-0.5, 0.5)])
+    want[0, 0] = 10 * 3.0 - 0.5 + 5.0  # the cell with the failed point: only beta = 5 left
+    np.testing.assert_allclose(grid, want, rtol=0, atol=1e-12)
+    title = fig.axes[0].get_title()
+    assert "mean of 2 points per cell" in title and "1 point(s) without a value" in title
+    assert fig.axes[0].get_xlabel() == "z1 (rad)" and fig.axes[0].get_ylabel() == "z3 (kg m^2/s)"
+    # Scattered points (a random sample) are drawn as markers, on a given axes.
+    import matplotlib.pyplot as plt
+
+    fig2, ax = plt.subplots()
+    scattered = [
+        {"z1": 3.0 + 0.1 * k, "z3": 0.05 * k**2, "gap_percent": float(k)} for k in range(7)
+    ]
+    assert plot_gap_heatmap(scattered, ax=ax) is fig2
+    np.testing.assert_array_equal(ax.collections[0].get_array(), np.arange(7.0))
+
+
+def test_gap_vs_beta_and_switch_histogram():
+    from acrobot_ocp.plots import plot_gap_vs_beta, plot_switch_histogram
+
+    rows = _synthetic_table()
+    fig = plot_gap_vs_beta(rows)
+    ax = fig.axes[0]
+    points, median = ax.lines[0], ax.lines[1]
+    assert len(points.get_xdata()) == 11  # the NaN point is left out
+    np.testing.assert_array_equal(median.get_xdata(), [3.0, 5.0])
+    gaps = np.array([r["gap_percent"] for r in rows])
+    betas = np.array([r["beta"] for r in rows])
+    want = [np.nanmedian(gaps[betas == b]) for b in (3.0, 5.0)]
+    np.testing.assert_allclose(median.get_ydata(), want, rtol=0, atol=1e-12)
+    fig = plot_switch_histogram(rows)
+    heights = {
+        round(patch.get_x() + patch.get_width() / 2, 6): patch.get_height()
+        for patch in fig.axes[0].patches
+    }
+    # counts 2..4; feedback bars left of each tick, optimal bars right of it
+    assert sum(heights.values()) == 24  # 12 points, two columns
+    assert heights[round(2 - 0.2, 6)] == 6 and heights[round(4 - 0.2, 6)] == 6
+    assert heights[round(3 + 0.2, 6)] == 12
+    with pytest.raises(ValueError, match="none of the columns"):
+        plot_switch_histogram([{"z1": 1.0}])
