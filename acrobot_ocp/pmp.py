@@ -69,6 +69,9 @@ class ControlArcs:
     t_nodes, lam_nodes : numpy.ndarray or None
         For a direct solution: its node times ``(N+1,)`` and multiplier costates ``(N+1, nx)``,
         compared with the state-transition-matrix costate by :func:`verify`.
+    note : str
+        What the source said about itself when it is not a finished solution (a simulation
+        that stopped before the surface, a solver that failed); repeated in the report.
     """
 
     z0: np.ndarray
@@ -76,6 +79,7 @@ class ControlArcs:
     source: str = "arcs"
     t_nodes: np.ndarray | None = field(default=None, repr=False)
     lam_nodes: np.ndarray | None = field(default=None, repr=False)
+    note: str = ""
 
     @property
     def t0(self) -> float:
@@ -163,8 +167,9 @@ def as_arcs(
             z0 = np.asarray(z_nodes, dtype=float)[0]
         lam = getattr(obj, "lam_nodes", None)
         lam = None if lam is None else np.asarray(lam, dtype=float)
+        note = "" if getattr(obj, "success", True) else "the direct solve did not succeed"
         return ControlArcs(
-            z0, _clean_arcs(raw, merge_tol=tol, what="OCPResult"), "direct", t_nodes, lam
+            z0, _clean_arcs(raw, merge_tol=tol, what="OCPResult"), "direct", t_nodes, lam, note
         )
     if hasattr(obj, "arc_controls") and hasattr(obj, "switch_times") and hasattr(obj, "tf"):
         controls = [float(c) for c in obj.arc_controls]
@@ -191,7 +196,11 @@ def as_arcs(
         z = getattr(obj, "z", None)
         if z is not None and np.size(z):
             z0 = np.asarray(z, dtype=float).reshape(-1, problem.model.nx)[0]
-        return ControlArcs(z0, _clean_arcs(raw, merge_tol=tol, what="Trajectory"), "feedback")
+        reason = str(getattr(obj, "reason", "reached_surface"))
+        note = "" if reason in ("reached_surface", "caught") else f"trajectory stopped: {reason}"
+        return ControlArcs(
+            z0, _clean_arcs(raw, merge_tol=tol, what="Trajectory"), "feedback", note=note
+        )
     if isinstance(obj, Sequence) and not isinstance(obj, (str, bytes)):
         return ControlArcs(z0, _clean_arcs(obj, merge_tol=tol, what="arcs"), "arcs")
     raise ValueError(
@@ -533,7 +542,7 @@ def _empty_report(
         "satisfied": False,
         "tol": tol,
         "status": status,
-        "message": message,
+        "message": message + (f"; {arcs.note}" if arcs.note else ""),
         "source": arcs.source,
         "tf": arcs.tf,
         "n_switches": 0,
@@ -888,6 +897,10 @@ def verify(
     satisfied = not failed
     verdict = "all checks pass" if satisfied else "fails: " + ", ".join(failed)
     message = f"{note}; {verdict} (tol {tol:g})"
+    if residuals["terminal"] > tol:
+        message += f"; the control does not end on the target: |g(z(tf))| = {terminal_residual:.3g}"
+    if arcs.note:
+        message += f"; {arcs.note}"
     if fit_note:
         message += f"; {fit_note}"
     return PMPReport(

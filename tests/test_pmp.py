@@ -253,7 +253,8 @@ def test_acrobot_one_switch_extremal_passes_and_a_shifted_switch_fails():
     assert tf < 2.40  # faster than the energy law (2.4084 s)
     report = verify(problem, [(0.0, ts, 4.0), (ts, tf, -4.0)], tol=1e-5)
     assert report.satisfied, report.message
-    assert abs(report.lam4_at_switches[0]) < 1e-6  # ts is known to ~1e-8 from the minimiser
+    assert report.max_residual < 1e-7  # ts from the minimiser: residual 1.8e-9 measured
+    assert abs(report.lam4_at_switches[0]) < 1e-8
     assert report.switch_time_gaps[0] < 1e-6
     assert report.sign_agreement > 1.0 - 1e-6
     # The same structure with the switch 2 ms late (and its own tf on S = 0) fails.
@@ -483,3 +484,14 @@ def test_direct_costates_converge_on_table1_case3():
         # NLP; on the direct solution H is not constant (its switch sits on a grid node).
         assert r.costate_rel_diff == pytest.approx(abs(r.costate_scale - 1.0), rel=0.1)
         assert r.n_switches == 1
+
+
+def test_trajectory_that_never_reaches_the_surface_says_so():
+    simulate = pytest.importorskip("acrobot_ocp.simulate").simulate
+    problem = load_problem("table1_case1.toml")
+    trajectory = simulate(problem, max_time=2.0)  # the surface is reached at 5.57 s
+    report = verify(problem, trajectory)
+    assert not report.satisfied
+    assert report.terminal_residual > 1.0
+    assert "does not end on the target" in report.message
+    assert trajectory.reason in report.message
