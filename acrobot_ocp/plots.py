@@ -74,7 +74,8 @@ def plot_switching(report: Any, ax: Any = None, fig: Figure | None = None) -> Fi
     ax.set_xlabel("t (s)")
     ax.set_ylabel("switching functions")
     ax.set_title(f"{report.source}: {report.n_switches} switches, tf = {report.tf:.6g} s")
-    ax.legend(loc="best", fontsize="small")
+    if ax.get_legend_handles_labels()[0]:  # nothing to label on an empty (degenerate) report
+        ax.legend(loc="best", fontsize="small")
     return fig
 
 
