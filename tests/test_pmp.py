@@ -297,6 +297,7 @@ def test_too_short(arcs):
     assert "too short" in report.message
     assert not report.satisfied
     json.dumps(report.to_dict(), allow_nan=False)
+    assert isinstance(report.plot(), Figure)  # an empty figure, no warning
 
 
 def test_not_bang_bang(acrobot_case):
