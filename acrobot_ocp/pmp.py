@@ -372,7 +372,9 @@ class PMPReport:
         ``a = alpha``; zero on an extremal.
     switch_time_gaps : numpy.ndarray, shape (p,)
         Distance (s) from each switching time of the control to the nearest zero of ``s_a``
-        (``inf`` when ``s_a`` has no zero).
+        (``inf`` when ``s_a`` has no zero). For the energy law the switching times are the
+        zeros of ``s = Ehat chi``, so these are the paper's gaps between the zeros of ``s`` and
+        of ``s_a``.
     switch_times : numpy.ndarray, shape (p,)
         Times (s) where the control changes by more than ``bang_tol beta``.
     s_zeros, s_a_zeros : numpy.ndarray
