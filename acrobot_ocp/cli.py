@@ -357,10 +357,62 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0 if traj.success else 1
 
 
+# ------------------------------------------------------------------------------------ compare
+def _add_compare(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "compare",
+        help="feedback law vs direct vs true time-optimal solution (the main job)",
+        description="For each problem: simulate the energy law, check PMP on it, solve the "
+        "direct minimum-time OCP, refine it to the true time optimum (switching times, "
+        "indirect shooting, second-order check) and print one row per case. With no "
+        "argument it runs the paper's Table I (problems/table1.toml).",
+    )
+    p.add_argument("problems", nargs="*", metavar="PROBLEM_OR_SUITE.toml",
+                   help="problem or suite files (default: problems/table1.toml)")
+    p.add_argument("--N", type=int, default=None,
+                   help="intervals of the direct method (default: the file's [direct] N or 100)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the multi-start search")
+    p.add_argument("--json", metavar="FILE", help="write the comparison as JSON")
+    p.add_argument("--out", metavar="DIR", help="write one comparison figure per case")
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from .compare import Comparison, compare_case
+    from .problem import load_problems
+
+    problems = load_problems(args.problems or ["table1.toml"])
+    if args.N is not None and args.N < 2:
+        raise ValueError(f"--N must be at least 2, got {args.N}")
+    cases = []
+    for i, problem in enumerate(problems, start=1):
+        print(f"[{i}/{len(problems)}] {problem.name} ...", file=sys.stderr, flush=True)
+        case = compare_case(problem, N=args.N, seed=args.seed)
+        cases.append(case)
+        # Written after every case, so an interrupted run keeps what it finished.
+        if args.json:
+            _write_json(args.json, Comparison(tuple(cases)).to_dict())
+        if args.out:
+            for path in Comparison((case,)).save_figures(args.out):
+                print(f"figure: {path}", file=sys.stderr)
+    comparison = Comparison(tuple(cases))
+    print(comparison.table())
+    for case in cases:
+        if not case.success:
+            print(f"{case.problem.name}: {case.message}")
+    print(
+        "gap % = 100 (tf_feedback - tf_optimal) / tf_optimal; feedback PMP: does the energy "
+        "law satisfy Pontryagin's conditions (largest normalised violation)."
+    )
+    if args.json:
+        print(f"json: {args.json}")
+    return 0 if comparison.success else 1
+
+
 _VERBS: list[
     tuple[str, Callable[[argparse._SubParsersAction], None], Callable[[argparse.Namespace], int]]
 ] = [
     ("model", _add_model, _cmd_model),
+    ("compare", _add_compare, _cmd_compare),
     ("simulate", _add_simulate, _cmd_simulate),
     ("sweep", _add_sweep, _cmd_sweep),
     ("verify", _add_verify, _cmd_verify),

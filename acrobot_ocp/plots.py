@@ -452,3 +452,56 @@ def animate(
 
 
 __all__ += ["animate", "plot_trajectory"]
+
+
+# ---------------------------------------------------------- feedback vs optimal comparison
+def _normalised(values: np.ndarray) -> np.ndarray:
+    scale = np.max(np.abs(values)) if values.size else 0.0
+    return values / scale if scale > 0 else values
+
+
+def plot_comparison(case: Any, fig: Figure | None = None) -> Figure:
+    """Feedback law vs time-optimal solution of one problem (a ``CaseComparison``).
+
+    Panels: joint angles, momenta, torques, and the switching functions — the energy law's
+    ``s = Ehat chi`` with the costate ``s_a = lam4`` integrated along it, and the optimal
+    ``s_a`` — each normalised by its maximum, with the switching times marked.
+    """
+    fig, axes = _figure(fig, 2, 2, figsize=(11.0, 7.0))
+    fb, opt = case.feedback, case.optimal.trajectory
+    ax = axes[0]
+    for i, style in ((0, "-"), (1, "--")):
+        ax.plot(fb.t, fb.z[:, i], "C0" + style, label=f"feedback $z_{i + 1}$")
+        ax.plot(opt.t, opt.z[:, i], "C3" + style, label=f"optimal $z_{i + 1}$")
+    ax.set(ylabel="angle (rad)", title="joint angles")
+    ax = axes[1]
+    for i, style in ((2, "-"), (3, "--")):
+        ax.plot(fb.t, fb.z[:, i], "C0" + style, label=f"feedback $p_{i - 1}$")
+        ax.plot(opt.t, opt.z[:, i], "C3" + style, label=f"optimal $p_{i - 1}$")
+    ax.set(ylabel="momentum (kg m$^2$/s)", title="momenta")
+    ax = axes[2]
+    ax.step(fb.t, fb.u, "C0", where="post", label=f"feedback, tf = {fb.tf:.4f} s")
+    ax.plot(opt.t, opt.u, "C3", label=f"optimal, tf = {case.optimal.tf:.4f} s")
+    ax.set(xlabel="t (s)", ylabel="u (N m)", title=f"torque (gap {case.gap_percent:.2f} %)")
+    ax = axes[3]
+    pmp = case.feedback_pmp
+    if pmp.t.size:
+        if pmp.s.size:
+            ax.plot(pmp.t, _normalised(pmp.s), "C0", label=r"feedback $s = \hat E \chi$")
+        ax.plot(pmp.t, _normalised(pmp.s_a), "C0--", label=r"feedback $s_a = \lambda_4$")
+    ax.plot(opt.t, _normalised(opt.s_a), "C3", label=r"optimal $s_a = \lambda_4$")
+    for t in fb.switch_times:
+        ax.axvline(t, color="C0", lw=0.6, alpha=0.5)
+    for t in case.optimal.switch_times:
+        ax.axvline(t, color="C3", lw=0.6, ls=":")
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set(xlabel="t (s)", ylabel="normalised", title="switching functions")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+    fig.suptitle(f"{case.problem.name}: feedback vs time-optimal")
+    fig.tight_layout()
+    return fig
+
+
+__all__ += ["plot_comparison"]
