@@ -76,6 +76,10 @@ _DEFAULT_MAX_ITER = 400
 _FEAS_TOL = 1e-9
 #: Wall-time cap of one IPOPT call, s: a bad problem ends with a status, never a hang.
 _MAX_WALL = 60.0
+#: The strategies tried in turn until one converges (see :func:`solve_min_time`).
+_CHAIN = ("regularised-homotopy", "direct", "tf-continuation", "grid-continuation")
+#: Weights of the regularised homotopy, the last one the problem proper.
+_RHOS = (1.0, 1e-1, 1e-2, 1e-3, 0.0)
 
 
 # ------------------------------------------------------------------------------------- result
@@ -355,6 +359,8 @@ def _guess_from(obj: Any, problem: Problem, N: int) -> _Guess:
     elif isinstance(obj, OCPResult):
         tf, t_src, z_src, u_src, t_u = obj.tf, obj.t_nodes, obj.z_nodes, obj.u, obj.t_nodes
     else:  # a feedback Trajectory (duck-typed: t, z, u, tf, optional arcs / sample)
+        if hasattr(obj, "energy_phase"):  # drop a coast / balance phase after the surface
+            obj = obj.energy_phase()
         tf = float(obj.tf)
         if not (math.isfinite(tf) and tf > 0.0):
             raise ValueError(f"guess trajectory has no positive final time (tf = {tf!r})")
@@ -405,6 +411,10 @@ class _Attempt:
     max_defect: float
     terminal: float
     feasible: bool
+    # Raw NLP primal-dual point and its scaling, to warm-start the next stage of a homotopy.
+    raw: tuple[np.ndarray, np.ndarray, np.ndarray] = field(repr=False, default=())
+    T_ref: float = 1.0
+    scale: np.ndarray = field(repr=False, default_factory=lambda: np.ones(1))
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -429,10 +439,13 @@ def _solve_once(
     rho: float,
     strategy: str,
     feas_tol: float,
+    T_ref: float | None = None,
+    mult: tuple[np.ndarray, np.ndarray] | None = None,
+    tf_min: float = 0.0,
 ) -> _Attempt:
     N, nx = built.N, built.nx
     beta = problem.beta
-    T_ref = guess.tf
+    T_ref = guess.tf if T_ref is None else T_ref
     p = np.concatenate([problem.z0, [beta, problem.eps, T_ref], scale, [rho]])
     s0 = min(guess.tf, tf_max) / T_ref
     w0 = np.concatenate(
@@ -442,11 +455,12 @@ def _solve_once(
     lbx = np.full(n_w, -np.inf)
     ubx = np.full(n_w, np.inf)
     # 0 < tf <= tf_max: a strictly positive floor keeps h = tf / N away from zero.
-    lbx[0], ubx[0] = 1e-6 * tf_max / T_ref, tf_max / T_ref
+    lbx[0], ubx[0] = max(1e-6 * tf_max, tf_min) / T_ref, tf_max / T_ref
     lbx[-N:], ubx[-N:] = -1.0, 1.0
     n_g = nx * (N + 1) + built.ng
     start = time.perf_counter()
-    sol = built.solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=np.zeros(n_g), ubg=np.zeros(n_g))
+    kw = {} if mult is None else {"lam_x0": mult[0], "lam_g0": mult[1]}
+    sol = built.solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=np.zeros(n_g), ubg=np.zeros(n_g), **kw)
     elapsed = time.perf_counter() - start
     st = built.solver.stats()
     status = str(st.get("return_status", "unknown"))
@@ -494,37 +508,51 @@ def _solve_once(
         max_defect=max_defect,
         terminal=terminal,
         feasible=feasible,
+        raw=(w, lam_x, lam_g),
+        T_ref=T_ref,
+        scale=scale,
     )
 
 
 # ------------------------------------------------------------------------------ public solver
-def _ipopt_options(tol: float, max_iter: int, max_wall: float) -> tuple[tuple[str, Any], ...]:
-    return tuple(
-        sorted(
-            {
-                "print_level": 0,
-                "sb": "yes",
-                "tol": tol,
-                "constr_viol_tol": tol,
-                "max_iter": max_iter,
-                "max_wall_time": max_wall,
-                # The result must lie inside |u| <= beta and tf <= tf_max, not in IPOPT's
-                # relaxed bounds.
-                "honor_original_bounds": "yes",
-                # Start near the warm start and stay there: a small monotone barrier (the
-                # adaptive rule and mu_init = 0.1 first push the iterate far into the interior,
-                # where the long-horizon shooting blows up), controls allowed to start on
-                # their bounds, and the filter's ceiling on the constraint violation
-                # (theta_max = theta_max_fact * max(1, theta_0)) lowered from 1e4 to 1 so that
-                # steps cannot trade feasibility for a shorter horizon.
-                "mu_strategy": "monotone",
-                "mu_init": 1e-4,
-                "bound_push": 1e-6,
-                "bound_frac": 1e-6,
-                "theta_max_fact": 1.0,
-            }.items()
+def _ipopt_options(
+    tol: float, max_iter: int, max_wall: float, *, warm: bool = False
+) -> tuple[tuple[str, Any], ...]:
+    opts = {
+        "print_level": 0,
+        "sb": "yes",
+        "tol": tol,
+        "constr_viol_tol": tol,
+        "max_iter": max_iter,
+        "max_wall_time": max_wall,
+        # The result must lie inside |u| <= beta and tf <= tf_max, not in IPOPT's
+        # relaxed bounds.
+        "honor_original_bounds": "yes",
+        # Start near the warm start and stay there: a small monotone barrier (the
+        # adaptive rule and mu_init = 0.1 first push the iterate far into the interior,
+        # where the long-horizon shooting blows up), controls allowed to start on
+        # their bounds, and the filter's ceiling on the constraint violation
+        # (theta_max = theta_max_fact * max(1, theta_0)) lowered from 1e4 to 1 so that
+        # steps cannot trade feasibility for a shorter horizon.
+        "mu_strategy": "monotone",
+        "mu_init": 1e-4,
+        "bound_push": 1e-6,
+        "bound_frac": 1e-6,
+        "theta_max_fact": 1.0,
+    }
+    if warm:
+        # Continue from a converged primal-dual point of a neighbouring problem: keep it
+        # (multipliers included) and start with a barrier as small as the previous end.
+        opts.update(
+            warm_start_init_point="yes",
+            warm_start_bound_push=1e-9,
+            warm_start_bound_frac=1e-9,
+            warm_start_mult_bound_push=1e-9,
+            warm_start_slack_bound_push=1e-9,
+            warm_start_slack_bound_frac=1e-9,
+            mu_init=1e-7,
         )
-    )
+    return tuple(sorted(opts.items()))
 
 
 def _state_scale(guess: _Guess, problem: Problem) -> np.ndarray:
@@ -543,6 +571,7 @@ def solve_min_time(
     tol: float | None = None,
     max_iter: int | None = None,
     fallback: bool | None = None,
+    strategies: tuple[str, ...] | None = None,
     feas_tol: float = _FEAS_TOL,
 ) -> OCPResult:
     """Minimum-time transfer to the terminal set by direct multiple shooting and IPOPT.
@@ -640,60 +669,117 @@ def solve_min_time(
         raise ValueError(f"tf_max must be a positive finite time, got {tf_max!r}")
 
     ipopt = _ipopt_options(tol, max_iter, _MAX_WALL)
+    ipopt_warm = _ipopt_options(tol, max_iter, _MAX_WALL, warm=True)
     eps_key = None if _terminal_in_eps_cached(problem.model) else problem.eps
-
-    def build(n: int) -> _Built:
-        return _build(problem.model, n, method, ipopt, eps_key)
 
     def warm(n: int, source: Any) -> _Guess:
         if source is None:
             return _constant_guess(problem, n, tf_max)
         return _guess_from(source, problem, n)
 
-    def run(n: int, g: _Guess, rho: float, strategy: str) -> _Attempt:
+    def run(
+        n: int,
+        g: _Guess,
+        rho: float,
+        strategy: str,
+        *,
+        prev: _Attempt | None = None,
+        cap: float = tf_max,
+        floor: float = 0.0,
+    ) -> _Attempt:
+        if prev is not None:
+            # Next stage of a homotopy on the same grid: the previous primal-dual point in the
+            # previous scaling, so that its multipliers carry over unchanged.
+            built = _build(problem.model, n, method, ipopt_warm, eps_key)
+            g = _Guess(prev.tf, prev.z, prev.u)
+            return _solve_once(
+                built, problem, g, tf_max=cap, scale=prev.scale, rho=rho, strategy=strategy,
+                feas_tol=feas_tol, T_ref=prev.T_ref, mult=(prev.raw[1], prev.raw[2]),
+                tf_min=floor,
+            )  # fmt: skip
+        built = _build(problem.model, n, method, ipopt, eps_key)
         return _solve_once(
-            build(n),
-            problem,
-            g,
-            tf_max=tf_max,
-            scale=_state_scale(g, problem),
-            rho=rho,
-            strategy=strategy,
-            feas_tol=feas_tol,
-        )
+            built, problem, g, tf_max=cap, scale=_state_scale(g, problem), rho=rho,
+            strategy=strategy, feas_tol=feas_tol, tf_min=floor,
+        )  # fmt: skip
+
+    def ok(a: _Attempt) -> bool:
+        return a.ipopt_ok and a.feasible and a.tf <= tf_max * (1.0 + 1e-12)
 
     attempts: list[_Attempt] = []
     start = time.perf_counter()
     g_N = warm(N, guess)
-    first = run(N, g_N, 0.0, "direct")
-    attempts.append(first)
-    accepted = first if (first.ipopt_ok and first.feasible) else None
 
-    if accepted is None and fallback:
-        # (1) Grid continuation: coarse grids converge from cruder starts; each level seeds
-        # the next by interpolation.
-        levels = [n for n in (N // 4, N // 2) if n >= 4] + [N]
-        src: Any = guess
-        for n in levels:
-            a = run(n, warm(n, src), 0.0, "grid-continuation")
+    def horizon_continuation(step: float, strategy: str, stages: int) -> _Attempt | None:
+        # A floor tf >= tf_floor below the warm start's time acts as a trust region on the
+        # horizon: each stage is a modest step from a feasible point, and the first stage
+        # whose floor is inactive at the solution solves the original problem (the floor
+        # is lowered by the factor (1 - step) per stage, each stage warm-started with the
+        # previous primal-dual point).
+        prev: _Attempt | None = None
+        floor = g_N.tf
+        for _ in range(stages):
+            floor *= 1.0 - step
+            a = run(N, g_N, 0.0, strategy, prev=prev, floor=floor)
             attempts.append(a)
-            if not a.feasible:
-                break
-            src = _Guess(a.tf, a.z, a.u)
-        else:
-            if attempts[-1].ipopt_ok:
-                accepted = attempts[-1]
-    if accepted is None and fallback:
-        # (2) Regularised homotopy: the smooth problems are easier; each seeds the next.
-        src = guess
-        for rho in (1e-1, 1e-2, 1e-3, 0.0):
-            a = run(N, warm(N, src), rho, "regularised-homotopy")
+            if not (a.ipopt_ok and a.feasible):
+                return None
+            prev = a
+            if a.tf > floor * (1.0 + 1e-6):
+                return a if ok(a) else None
+            strategy = strategy if strategy.endswith("continuation") else "tf-continuation"
+        return None
+
+    def direct() -> _Attempt | None:
+        # The plain solve from the warm start.
+        a = run(N, g_N, 0.0, "direct")
+        attempts.append(a)
+        return a if ok(a) else None
+
+    def homotopy() -> _Attempt | None:
+        # J = tf / T_ref + rho mean(v^2) is smooth and strictly convex in the controls and
+        # converges from the feedback warm start; each stage seeds the next with its
+        # primal-dual point, down to rho = 0.
+        prev: _Attempt | None = None
+        for rho in _RHOS:
+            a = run(N, g_N, rho, "regularised-homotopy", prev=prev)
+            attempts.append(a)
+            if not (a.ipopt_ok and a.feasible):
+                return None
+            prev = a
+        return prev if prev is not None and ok(prev) else None
+
+    def grid() -> _Attempt | None:
+        # N/4 -> N/2 -> N, each level interpolated into the next. A coarse grid is a
+        # restriction of the fine one and may not reach the terminal set within tf_max, so
+        # the coarse levels get a 25 % longer horizon.
+        src: Any = guess
+        for n in [n for n in (N // 4, N // 2) if n >= 4]:
+            a = run(n, warm(n, src), 0.0, "grid-continuation", cap=1.25 * tf_max)
             attempts.append(a)
             if a.feasible:
                 src = _Guess(a.tf, a.z, a.u)
-        last = attempts[-1]
-        if last.ipopt_ok and last.feasible:
-            accepted = last
+        a = run(N, warm(N, src), 0.0, "grid-continuation")
+        attempts.append(a)
+        return a if ok(a) else None
+
+    chain = {
+        "direct": direct,
+        "regularised-homotopy": homotopy,
+        "tf-continuation": lambda: horizon_continuation(0.03, "tf-continuation", 12),
+        "grid-continuation": grid,
+    }
+    order = tuple(strategies) if strategies is not None else _CHAIN
+    unknown = [k for k in order if k not in chain]
+    if unknown:
+        raise ValueError(f"unknown strategies {unknown}; choose from {sorted(chain)}")
+    if not fallback:
+        order = order[:1]
+    accepted = None
+    for name in order:
+        accepted = chain[name]()
+        if accepted is not None:
+            break
 
     total = time.perf_counter() - start
     iterations = sum(a.iterations for a in attempts)
@@ -764,4 +850,4 @@ def _feedback_guess(problem: Problem) -> Any:
         return None
     from .simulate import simulate  # the feedback simulator; imported late (optional module)
 
-    return simulate(problem)
+    return simulate(problem, balance=False)
