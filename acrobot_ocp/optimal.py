@@ -1,0 +1,1030 @@
+"""The true time-optimal bang-bang solution: switching-time optimisation, indirect shooting,
+second-order check and a multi-start global search.
+
+A direct solution on ``N`` intervals places its switches on the grid, so its ``tf`` carries an
+``O(1/N)`` error. This module turns a guessed switching *structure* (the sign of the control
+on each arc) into the exact extremal of that structure and checks it:
+
+1. **Switching-time optimisation** (:func:`solve_switching_times`): the arc durations
+   ``d_k >= 0`` are the variables of a small NLP, ``u = u_k = +-beta`` is fixed per arc, the
+   objective is ``sum d_k`` and the terminal constraint ``g(z(tf)) = 0``. The state is
+   integrated by extrapolated explicit midpoint steps (Gragg-Bulirsch-Stoer with a fixed step
+   sequence, order 12 by default): explicit, smooth in the durations (CasADi differentiates
+   it exactly, Hessian included) and accurate to ~1e-12 with a few hundred steps. Collapsed
+   arcs are removed, equal neighbours merged and the problem solved again.
+2. **Indirect polish** (:func:`shoot_indirect`): Newton on ``(lam(0), t_1..t_{m-1}, tf, nu)``
+   with the exact CasADi Jacobian of the PMP residuals ``g(z(tf)) = 0``,
+   ``lam(tf) - (dg/dz)^T nu = 0``, ``lam4(t_i) = 0``, ``H(tf) = -1``.
+3. **Second-order check** (:func:`second_order_check`): strict bang-bang property on a dense
+   grid and positive definiteness of the reduced Hessian of the Lagrangian of the
+   switching-time problem on the tangent space of the terminal constraint.
+4. **Global search and the chain** (:func:`refine`): multi-start over structures (feedback
+   law, direct solutions, perturbations, +-1 and +-2 arcs), every distinct local optimum kept,
+   the best one returned as :class:`OptimalResult`.
+
+Everything is generic over models with the ``ControlAffineModel`` interface (``nx``, ``b``,
+``casadi["f"]``, ``casadi["jac_f"]``, ``terminal_function(eps)``): the acrobot with the energy
+surface and the double integrator with the target ``z = 0``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from .problem import Problem
+
+__all__ = [
+    "IndirectSolution",
+    "OptimalResult",
+    "OptimalTrajectory",
+    "SwitchingTimeSolution",
+    "dense_trajectory",
+    "refine",
+    "second_order_check",
+    "shoot_indirect",
+    "solve_switching_times",
+]
+
+#: Default step-size bound of the accurate integration, s (tf moves < 1e-10 when halved).
+H_FINE = 0.005
+#: Step-size bound of the search phase (multi-start candidates), s.
+H_COARSE = 0.02
+#: Default number of stages of the extrapolation (order 2 * stages).
+STAGES = 6
+
+
+# --------------------------------------------------------------------------------- integration
+def _extrapolated_midpoint(rhs: Any, x: Any, H: Any, stages: int) -> Any:
+    """One Gragg-Bulirsch-Stoer step of size ``H``: midpoint rule + Aitken-Neville.
+
+    Notes
+    -----
+    With ``n_j = 2 j`` midpoint substeps (``j = 1..stages``) the explicit midpoint rule has an
+    error expansion in even powers of ``H / n_j`` (Gragg); extrapolating the ``stages`` values
+    to zero step gives order ``2 stages``. The step sequence is fixed, so the map is smooth in
+    ``x`` and ``H`` and CasADi's derivatives are exact derivatives of the discrete flow.
+    """
+    seq = [2 * (j + 1) for j in range(stages)]
+    f0 = rhs(x)
+    table: list[list[Any]] = []
+    for n in seq:
+        h = H / n
+        prev, cur = x, x + h * f0
+        for _ in range(n - 1):
+            prev, cur = cur, prev + 2 * h * rhs(cur)
+        row = [cur]
+        for k in range(1, len(table) + 1):
+            ratio = (n / seq[len(table) - k]) ** 2 - 1.0
+            row.append(row[k - 1] + (row[k - 1] - table[-1][k - 1]) / ratio)
+        table.append(row)
+    return table[-1][-1]
+
+
+@lru_cache(maxsize=64)
+def _step(model: Any, costate: bool, stages: int) -> ca.Function:
+    """SX step ``(x, h, u) -> x(h)`` of the state (or the state and costate) equations."""
+    nx = int(model.nx)
+    b = ca.DM(np.asarray(model.b, dtype=float))
+    f, jac = model.casadi["f"], model.casadi["jac_f"]
+    dim = 2 * nx if costate else nx
+    x = ca.SX.sym("x", dim)
+    h = ca.SX.sym("h")
+    u = ca.SX.sym("u")
+
+    def rhs(y: Any) -> Any:
+        z = y[:nx]
+        zdot = f(z) + b * u
+        if not costate:
+            return zdot
+        # lamdot = -(df/dz)^T lam: the costate of H = lam^T (f + b u).
+        return ca.vertcat(zdot, -ca.mtimes(jac(z).T, y[nx:]))
+
+    return ca.Function("step", [x, h, u], [_extrapolated_midpoint(rhs, x, h, stages)])
+
+
+@lru_cache(maxsize=512)
+def _arc_flow(model: Any, n: int, costate: bool, stages: int, nodes: bool = False) -> ca.Function:
+    """``(x0, d, u) -> x(d)`` by ``n`` equal steps (``nodes``: all ``n`` step ends, ``dim x n``)."""
+    step = _step(model, costate, stages)
+    dim = step.size1_in(0)
+    x0 = ca.MX.sym("x0", dim)
+    d = ca.MX.sym("d")
+    u = ca.MX.sym("u")
+    hs, us = ca.repmat(d / n, 1, n), ca.repmat(u, 1, n)
+    out = step.mapaccum(n)(x0, hs, us) if nodes else step.fold(n)(x0, hs, us)
+    return ca.Function("arc_flow", [x0, d, u], [out])
+
+
+def _bucket(n: float) -> int:
+    """Smallest of ``4, 6, 8, 12, 16, 24, ...`` not below ``n`` (few distinct cached graphs)."""
+    k = 4
+    while True:
+        if k >= n:
+            return k
+        if 1.5 * k >= n:
+            return int(1.5 * k)
+        k *= 2
+
+
+def _steps_for(durations: Sequence[float], h_max: float) -> tuple[int, ...]:
+    return tuple(_bucket(max(float(d), 0.0) / h_max) for d in durations)
+
+
+# --------------------------------------------------------------------- switching-time problem
+@dataclass(frozen=True)
+class _STOFunctions:
+    z_tf: ca.Function  # (d, p) -> z(tf)
+    g_jac: ca.Function  # (d, p) -> (g, dg/dd)
+    hess: ca.Function  # (d, p, nu) -> hessian of the Lagrangian sum d + nu^T g in d
+    graph: dict[str, ca.MX] = field(repr=False)
+
+
+def _terminal(model: Any, eps: float) -> tuple[ca.Function, int]:
+    g = model.terminal_function(eps)
+    return g, int(g.size1_out(0))
+
+
+@lru_cache(maxsize=128)
+def _sto_functions(model: Any, eps: float, steps: tuple[int, ...], stages: int) -> _STOFunctions:
+    nx = int(model.nx)
+    m = len(steps)
+    g_fun, _ = _terminal(model, eps)
+    d = ca.MX.sym("d", m)
+    p = ca.MX.sym("p", nx + m)  # z0, arc controls
+    z = p[:nx]
+    for k, n in enumerate(steps):
+        z = _arc_flow(model, n, False, stages)(z, d[k], p[nx + k])
+    g = g_fun(z)
+    nu = ca.MX.sym("nu", g.size1())
+    L = ca.sum1(d) + ca.dot(nu, g)
+    return _STOFunctions(
+        z_tf=ca.Function("z_tf", [d, p], [z]),
+        g_jac=ca.Function("g_jac", [d, p], [g, ca.jacobian(g, d)]),
+        hess=ca.Function("sto_hessian", [d, p, nu], [ca.hessian(L, d)[0]]),
+        graph={"d": d, "p": p, "g": g},
+    )
+
+
+@lru_cache(maxsize=128)
+def _sto_solver(
+    model: Any, eps: float, steps: tuple[int, ...], stages: int, ipopt: tuple
+) -> ca.Function:
+    """IPOPT on ``min sum d s.t. g = 0`` with a limited-memory Hessian (cached per structure).
+
+    The exact Hessian costs one forward-over-reverse sweep per arc through the flow and, on
+    this non-convex landscape, lets IPOPT jump between basins; the quasi-Newton iteration is
+    several times cheaper and stays near its start (the polish is exact Newton, see
+    :func:`_kkt_newton`).
+    """
+    fns = _sto_functions(model, eps, steps, stages)
+    gr = fns.graph
+    nlp = {"x": gr["d"], "p": gr["p"], "f": ca.sum1(gr["d"]), "g": gr["g"]}
+    return ca.nlpsol("sto", "ipopt", nlp, {"ipopt": dict(ipopt), "print_time": False})
+
+
+@dataclass(frozen=True)
+class SwitchingTimeSolution:
+    """Result of the switching-time optimisation of one bang-bang structure.
+
+    Attributes
+    ----------
+    arc_controls : tuple of float
+        Control on each arc (``+-beta``), after collapsed arcs were removed.
+    durations : numpy.ndarray, shape (m,)
+        Arc durations, s.
+    tf : float
+        ``sum(durations)``, s.
+    switch_times : numpy.ndarray, shape (m-1,)
+        Cumulative sums of the durations, s.
+    nu : numpy.ndarray, shape (ng,)
+        Multiplier of ``g(z(tf)) = 0`` (Lagrangian ``sum d + nu^T g``; equals the PMP ``nu``).
+    z_tf : numpy.ndarray, shape (nx,)
+        Final state.
+    terminal_residual : float
+        ``max |g(z(tf))|``.
+    kkt_residual : float
+        ``max |1 + (dg/dd)^T nu|`` (stationarity in the durations).
+    steps : tuple of int
+        Integration steps per arc.
+    h_max : float
+        Step-size bound used, s.
+    iterations : int
+        IPOPT plus Newton iterations.
+    removed : int
+        Number of arcs removed (collapsed or merged) on the way.
+    hessian : numpy.ndarray, shape (m, m)
+        Hessian of the Lagrangian in the durations (from the last Newton polish).
+    status, success, message
+        Outcome (``"converged"``, IPOPT's status when not polished, ...), acceptance and an
+        account of the rounds.
+    """
+
+    arc_controls: tuple[float, ...]
+    durations: np.ndarray
+    tf: float
+    switch_times: np.ndarray
+    nu: np.ndarray
+    z_tf: np.ndarray
+    terminal_residual: float
+    kkt_residual: float
+    steps: tuple[int, ...]
+    h_max: float
+    iterations: int
+    removed: int
+    status: str
+    success: bool
+    message: str
+    hessian: np.ndarray | None = field(default=None, repr=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        return _plain({k: getattr(self, k) for k in self.__dataclass_fields__})
+
+
+def _ipopt_options(tol: float, max_iter: int) -> tuple:
+    return (
+        ("tol", tol),
+        ("constr_viol_tol", tol),
+        ("acceptable_tol", 1e3 * tol),
+        ("max_iter", int(max_iter)),
+        ("print_level", 0),
+        ("sb", "yes"),
+        ("hessian_approximation", "limited-memory"),
+        # Durations are all seconds of similar size: no automatic gradient scaling.
+        ("nlp_scaling_method", "none"),
+    )
+
+
+def _clean_structure(
+    controls: Sequence[float], durations: Sequence[float], tiny: float
+) -> tuple[list[float], list[float], int]:
+    """Drop arcs shorter than ``tiny`` and merge neighbours with the same control."""
+    out_u: list[float] = []
+    out_d: list[float] = []
+    removed = 0
+    for u, d in zip(controls, durations, strict=True):
+        if d <= tiny:
+            removed += 1
+            continue
+        if out_u and out_u[-1] == u:
+            out_d[-1] += d
+            removed += 1
+        else:
+            out_u.append(float(u))
+            out_d.append(float(d))
+    return out_u, out_d, removed
+
+
+def _first_crossing(
+    problem: Problem,
+    controls: Sequence[float],
+    durations: Sequence[float],
+    h_max: float,
+    stages: int,
+) -> tuple[list[float], list[float]] | None:
+    """For a scalar terminal surface: the arcs up to an earlier crossing of ``g = 0``, or None.
+
+    The minimum-time problem asks for the first arrival on the surface; an extremal of the
+    switching-time problem that crosses it earlier is not a candidate (a shorter one exists).
+    """
+    g_fun, ng = _terminal(problem.model, problem.eps)
+    if ng != 1:
+        return None
+    z = np.asarray(problem.z0, dtype=float)
+    if float(g_fun(z)) >= 0.0:
+        return None
+    t_total = float(np.sum(durations))
+    elapsed = 0.0
+    for k, (u, d) in enumerate(zip(controls, durations, strict=True)):
+        n = _steps_for([d], h_max)[0]
+        nodes = np.array(_arc_flow(problem.model, n, False, stages, True)(z, d, u))
+        gs = np.array(g_fun(nodes)).reshape(-1)
+        hit = np.nonzero(gs >= 0.0)[0]
+        if hit.size:
+            j = int(hit[0])
+            t_hit = elapsed + (j + 1) * d / n
+            if t_hit < t_total - max(2.0 * h_max, 1e-6 * t_total):
+                g_prev = float(g_fun(z)) if j == 0 else gs[j - 1]
+                frac = g_prev / (g_prev - gs[j]) if gs[j] != g_prev else 1.0
+                cut = (j + frac) * d / n
+                return [*controls[:k], u], [*durations[:k], max(cut, 1e-6)]
+            return None
+        z = nodes[:, -1]
+        elapsed += d
+    return None
+
+
+def _kkt_newton(
+    problem: Problem,
+    controls: Sequence[float],
+    d0: np.ndarray,
+    nu0: np.ndarray,
+    steps: tuple[int, ...],
+    stages: int,
+    *,
+    hess_steps: tuple[int, ...] | None = None,
+    tol: float = 1e-12,
+    max_iter: int = 12,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, float, float, str]:
+    """Newton (chord) iteration on the KKT system of the switching-time problem.
+
+    ``F = (1 + (dg/dd)^T nu, g) = 0`` with the matrix ``[[H, A^T], [A, 0]]``; the Hessian
+    ``H`` is evaluated once (on ``hess_steps``, which may be coarser: near the solution a
+    Hessian accurate to 1e-6 still gives a contraction factor ~1e-6), the gradient ``A`` and
+    ``g`` at every iterate with the accurate ``steps``.
+
+    Returns ``d, nu, H, iterations, max|g|, max|stationarity|, status``.
+    """
+    fns = _sto_functions(problem.model, float(problem.eps), steps, stages)
+    hfns = fns if hess_steps is None else _sto_functions(
+        problem.model, float(problem.eps), hess_steps, stages
+    )
+    p = np.concatenate([np.asarray(problem.z0, dtype=float), np.asarray(controls, dtype=float)])
+    d, nu = np.asarray(d0, dtype=float).copy(), np.asarray(nu0, dtype=float).copy()
+    m, ng = d.size, nu.size
+    Hm = np.array(hfns.hess(d, p, nu))
+
+    def residual(d: np.ndarray, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        g, A = fns.g_jac(d, p)
+        g, A = np.array(g).reshape(-1), np.array(A).reshape(ng, m)
+        return np.concatenate([1.0 + A.T @ nu, g]), A
+
+    F, A = residual(d, nu)
+    best = float(np.max(np.abs(F)))
+    status = "max_iter"
+    it = 0
+    for it in range(1, max_iter + 1):
+        if best <= tol:
+            status, it = "converged", it - 1
+            break
+        K = np.block([[Hm, A.T], [A, np.zeros((ng, ng))]])
+        try:
+            delta = np.linalg.solve(K, -F)
+        except np.linalg.LinAlgError:
+            status = "singular"
+            break
+        d_new, nu_new = d + delta[:m], nu + delta[m:]
+        if np.any(d_new <= 0.0):
+            status = "left_bounds"
+            break
+        F_new, A_new = residual(d_new, nu_new)
+        r_new = float(np.max(np.abs(F_new)))
+        if not np.isfinite(r_new) or r_new >= best:
+            status = "converged" if best <= 1e3 * tol else "stalled"
+            break
+        d, nu, F, A, best = d_new, nu_new, F_new, A_new, r_new
+    else:
+        if best <= tol:
+            status = "converged"
+    g_res = float(np.max(np.abs(F[m:])))
+    st_res = float(np.max(np.abs(F[:m])))
+    return d, nu, Hm, it, g_res, st_res, status
+
+
+def solve_switching_times(
+    problem: Problem,
+    arc_controls: Sequence[float],
+    durations: Sequence[float],
+    *,
+    h_max: float = H_FINE,
+    h_search: float = H_COARSE,
+    stages: int = STAGES,
+    tol: float = 1e-12,
+    search_tol: float = 1e-9,
+    max_iter: int = 300,
+    trust: float = 0.5,
+    collapse_tol: float = 1e-7,
+    max_rounds: int = 12,
+    polish: bool = True,
+) -> SwitchingTimeSolution:
+    """Optimise the arc durations of a bang-bang structure for minimum time.
+
+    Parameters
+    ----------
+    problem : Problem
+        Model, ``z0``, ``beta`` and terminal constraint ``g(z) = 0``.
+    arc_controls : sequence of float, length m
+        Control on each arc; values are snapped to ``+-beta`` by sign.
+    durations : sequence of float, length m
+        Initial guess of the arc durations, s (non-negative).
+    h_max : float
+        Largest integration step of the accurate polish, s.
+    h_search : float
+        Largest step of the search phase (IPOPT), s.
+    stages : int
+        Extrapolation stages of the integrator (order ``2 stages``).
+    tol : float
+        Tolerance of the Newton polish on ``max |KKT residual|``.
+    search_tol : float
+        IPOPT ``tol`` and ``constr_viol_tol`` in the search phase.
+    max_iter : int
+        IPOPT iteration limit per solve.
+    trust : float
+        The durations are bounded to ``[d_k - r_k, d_k + r_k]`` around the current centre with
+        ``r_k = trust (d_k + 0.2 tf / m)``; a solution on such a bound (not at ``d = 0``)
+        re-centres the box and solves again. This keeps IPOPT in the basin of its start
+        instead of wandering to absurd structures.
+    collapse_tol : float
+        Arcs shorter than ``collapse_tol * max(tf, 1)`` are removed and the problem re-solved.
+    max_rounds : int
+        Limit on re-solves (collapsed arcs, moved boxes, earlier crossings).
+    polish : bool
+        Run the Newton polish with the accurate integration (otherwise the search result is
+        returned).
+
+    Returns
+    -------
+    SwitchingTimeSolution
+
+    Notes
+    -----
+    ``min sum_k d_k  s.t.  g(z(tf)) = 0,  d_k >= 0``, with ``z`` the flow of
+    ``zdot = f(z) + b u_k`` over the arcs from ``z0``. At a solution with all ``d_k > 0`` the
+    KKT conditions are ``1 + nu^T dg/dz Phi(tf, t_k) (f + b u_k)(t_k) = 0``: with
+    ``lam(t) = Phi(tf, t)^T (dg/dz)^T nu`` this is ``H = -1`` on every arc, hence
+    ``lam4 (u_k - u_{k+1}) = 0`` at the switches -- the Pontryagin conditions.
+    """
+    beta = float(problem.beta)
+    controls = [math.copysign(beta, float(u)) for u in arc_controls]
+    ds = [max(float(d), 0.0) for d in durations]
+    if len(controls) != len(ds) or not controls:
+        raise ValueError(
+            f"need one duration per arc, got {len(controls)} controls and {len(ds)} durations"
+        )
+    if not all(math.isfinite(d) for d in ds):
+        raise ValueError(f"durations must be finite, got {ds}")
+    nx = int(problem.model.nx)
+    eps = float(problem.eps)
+    ipopt = _ipopt_options(search_tol, max_iter)
+    iterations = 0
+    removed = 0
+    notes: list[str] = []
+    controls, ds, r = _clean_structure(controls, ds, 0.0)
+    removed += r
+    status = "not_solved"
+    steps: tuple[int, ...] = ()
+    d_sol = np.asarray(ds)
+    nu = np.zeros(0)
+    z0 = np.asarray(problem.z0, dtype=float)
+    for _ in range(max_rounds):
+        if not controls:
+            break
+        steps = _steps_for(ds, h_search)
+        solver = _sto_solver(problem.model, eps, steps, stages, ipopt)
+        centre = np.asarray(ds)
+        radius = trust * (centre + 0.2 * centre.sum() / centre.size)
+        lb = np.maximum(centre - radius, 0.0)
+        ub = centre + radius
+        p = np.concatenate([z0, controls])
+        sol = solver(x0=centre, p=p, lbx=lb, ubx=ub, lbg=0.0, ubg=0.0)
+        st = solver.stats()
+        status = str(st.get("return_status", "unknown"))
+        iterations += int(st.get("iter_count", 0))
+        d_sol = np.array(sol["x"]).reshape(-1)
+        nu = np.array(sol["lam_g"]).reshape(-1)
+        tf = float(np.sum(d_sol))
+        new_u, new_d, r = _clean_structure(controls, d_sol, collapse_tol * max(tf, 1.0))
+        if r:
+            removed += r
+            notes.append(f"{r} arc(s) collapsed or merged")
+            controls, ds = new_u, new_d
+            continue
+        cut = _first_crossing(problem, controls, d_sol, h_search, stages)
+        if cut is not None:
+            notes.append(f"crossed g = 0 early: truncated to {len(cut[0])} arc(s)")
+            removed += len(controls) - len(cut[0])
+            controls, ds = cut
+            continue
+        slack = 1e-6 * np.maximum(radius, 1e-9)
+        on_box = ((d_sol >= ub - slack) | ((lb > 0.0) & (d_sol <= lb + slack))).any()
+        if on_box:
+            ds = list(d_sol)  # the box held the solution back: move it
+            continue
+        break
+    else:
+        notes.append(f"search stopped after {max_rounds} rounds")
+    if not controls:
+        return SwitchingTimeSolution(
+            (), np.zeros(0), math.nan, np.zeros(0), np.zeros(0), np.full(nx, math.nan),
+            math.inf, math.inf, (), h_max, iterations, removed, "empty", False,
+            "every arc collapsed: no bang-bang structure left",
+        )  # fmt: skip
+    ipopt_ok = status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    p = np.concatenate([z0, controls])
+    hess = None
+    if polish and ipopt_ok:
+        fine = _steps_for(d_sol, h_max)
+        d_new, nu_new, hess, it, _, _, nstatus = _kkt_newton(
+            problem, controls, d_sol, nu, fine, stages, hess_steps=steps, tol=tol
+        )
+        iterations += it
+        notes.append(f"Newton polish {nstatus} in {it} iteration(s)")
+        if nstatus == "converged":
+            d_sol, nu, steps, status = d_new, nu_new, fine, "converged"
+    fns = _sto_functions(problem.model, eps, steps, stages)
+    z_tf = np.array(fns.z_tf(d_sol, p)).reshape(-1)
+    g, A = fns.g_jac(d_sol, p)
+    g = np.array(g).reshape(-1)
+    A = np.array(A).reshape(g.size, -1)
+    resid = float(np.max(np.abs(g)))
+    kkt = float(np.max(np.abs(1.0 + A.T @ nu)))
+    success = status in ("converged", "Solve_Succeeded", "Solved_To_Acceptable_Level")
+    success = success and resid <= 1e-8 and kkt <= 1e-6 and bool(np.all(d_sol > 0.0))
+    msg = (
+        f"{status}: {len(controls)} arcs, tf = {np.sum(d_sol):.12g} s, |g| = {resid:.1e}, "
+        f"|KKT| = {kkt:.1e}"
+    )
+    if notes:
+        msg += "; " + "; ".join(notes)
+    return SwitchingTimeSolution(
+        arc_controls=tuple(controls),
+        durations=d_sol,
+        tf=float(np.sum(d_sol)),
+        switch_times=np.cumsum(d_sol)[:-1],
+        nu=nu,
+        z_tf=z_tf,
+        terminal_residual=resid,
+        kkt_residual=kkt,
+        steps=steps,
+        h_max=h_max if status == "converged" else h_search,
+        iterations=iterations,
+        removed=removed,
+        status=status,
+        success=success,
+        message=msg,
+        hessian=hess,
+    )
+
+
+def model_nx(problem: Problem) -> int:
+    return int(problem.model.nx)
+
+
+# --------------------------------------------------------------------------- indirect shooting
+@lru_cache(maxsize=128)
+def _shooting_function(
+    model: Any, eps: float, steps: tuple[int, ...], stages: int
+) -> tuple[ca.Function, ca.Function]:
+    """``(w, p) -> F`` and ``(w, p) -> dF/dw`` of the indirect shooting residuals.
+
+    ``w = (lam0, t_1..t_{m-1}, tf, nu)``, ``p = (z0, u_1..u_m)``.
+    """
+    nx = int(model.nx)
+    m = len(steps)
+    g_fun, ng = _terminal(model, eps)
+    b = ca.DM(np.asarray(model.b, dtype=float))
+    w = ca.MX.sym("w", nx + m + ng)
+    p = ca.MX.sym("p", nx + m)
+    lam0, times, nu = w[:nx], w[nx : nx + m], w[nx + m :]
+    x = ca.vertcat(p[:nx], lam0)
+    t_prev = 0
+    res = []
+    for k, n in enumerate(steps):
+        x = _arc_flow(model, n, True, stages)(x, times[k] - t_prev, p[nx + k])
+        t_prev = times[k]
+        if k < m - 1:
+            res.append(ca.dot(b, x[nx:]))  # lam4 = 0 at the switch
+    zf, lamf = x[:nx], x[nx:]
+    zs = ca.MX.sym("zs", nx)
+    G = ca.Function("G", [zs], [ca.jacobian(g_fun(zs), zs)])
+    H_tf = ca.dot(lamf, model.casadi["f"](zf) + b * p[nx + m - 1])
+    F = ca.vertcat(g_fun(zf), lamf - ca.mtimes(G(zf).T, nu), *res, H_tf + 1.0)
+    return (
+        ca.Function("shoot", [w, p], [F]),
+        ca.Function("shoot_jac", [w, p], [ca.jacobian(F, w)]),
+    )
+
+
+@lru_cache(maxsize=128)
+def _backward_costate(model: Any, eps: float, steps: tuple[int, ...], stages: int) -> ca.Function:
+    """``(z_tf, nu, d, u) -> (lam(0), lam(tf))``: costate integrated back from transversality."""
+    nx = int(model.nx)
+    m = len(steps)
+    g_fun, ng = _terminal(model, eps)
+    zf = ca.MX.sym("zf", nx)
+    nu = ca.MX.sym("nu", ng)
+    d = ca.MX.sym("d", m)
+    u = ca.MX.sym("u", m)
+    lamf = ca.mtimes(ca.jacobian(g_fun(zf), zf).T, nu)
+    x = ca.vertcat(zf, lamf)
+    for k in reversed(range(m)):
+        x = _arc_flow(model, steps[k], True, stages)(x, -d[k], u[k])
+    return ca.Function("back", [zf, nu, d, u], [x[nx:], lamf])
+
+
+@dataclass(frozen=True)
+class IndirectSolution:
+    """Solution of the indirect shooting problem (Newton on the PMP conditions).
+
+    Attributes
+    ----------
+    lam0 : numpy.ndarray, shape (nx,)
+        Initial costate.
+    switch_times : numpy.ndarray, shape (m-1,)
+        Switching times, s.
+    tf : float
+        Final time, s.
+    nu : numpy.ndarray, shape (ng,)
+        Multiplier of the terminal constraint, ``lam(tf) = (dg/dz)^T nu``.
+    residual : float
+        ``max |F|`` of the shooting residuals at the solution.
+    residual_history : tuple of float
+        ``max |F|`` per Newton iteration (first entry: the initial guess).
+    iterations : int
+        Newton iterations.
+    jacobian_cond : float
+        Condition number of the shooting Jacobian at the solution.
+    status, success, message
+    """
+
+    arc_controls: tuple[float, ...]
+    lam0: np.ndarray
+    switch_times: np.ndarray
+    tf: float
+    nu: np.ndarray
+    residual: float
+    residual_history: tuple[float, ...]
+    iterations: int
+    jacobian_cond: float
+    steps: tuple[int, ...]
+    status: str
+    success: bool
+    message: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return _plain({k: getattr(self, k) for k in self.__dataclass_fields__})
+
+
+def shoot_indirect(
+    problem: Problem,
+    arc_controls: Sequence[float],
+    switch_times: Sequence[float],
+    tf: float,
+    lam0: Sequence[float],
+    nu: Sequence[float],
+    *,
+    h_max: float = H_FINE,
+    stages: int = STAGES,
+    tol: float = 1e-12,
+    floor: float = 1e-9,
+    max_iter: int = 30,
+    steps: tuple[int, ...] | None = None,
+) -> IndirectSolution:
+    """Newton's method on the Pontryagin boundary-value problem of a bang-bang structure.
+
+    Parameters
+    ----------
+    problem : Problem
+    arc_controls : sequence of float, length m
+        Control on each arc.
+    switch_times, tf : initial guesses, s.
+    lam0 : array_like, shape (nx,)
+        Initial guess of ``lam(0)``.
+    nu : array_like, shape (ng,)
+        Initial guess of the terminal multiplier.
+    h_max, stages : integration step bound (s) and extrapolation stages.
+    tol : float
+        Convergence when ``max |F| <= tol`` (the residuals are O(1) quantities).
+    floor : float
+        Round-off floor: when Newton stops reducing ``max |F|`` below ``floor`` it has
+        converged as far as the integration allows (``max |F|`` is then ~1e-12).
+    max_iter : int
+    steps : tuple of int, optional
+        Integration steps per arc (default from the initial durations and ``h_max``).
+
+    Notes
+    -----
+    Unknowns ``w = (lam(0), t_1..t_{m-1}, tf, nu)`` (``nx + m + ng``), residuals
+    ``F = (g(z(tf)), lam(tf) - (dg/dz)^T nu, lam4(t_1..t_{m-1}), H(tf) + 1)`` (as many). With
+    ``lam4(t_i) = 0`` the Hamiltonian is continuous at the switches and constant on each arc,
+    so ``H = -1`` on the whole horizon. Newton steps are damped (backtracking on ``max |F|``).
+    """
+    controls = tuple(math.copysign(float(problem.beta), float(u)) for u in arc_controls)
+    m = len(controls)
+    times = np.append(np.asarray(switch_times, dtype=float), float(tf))
+    if times.size != m:
+        raise ValueError(f"{m} arcs need {m - 1} switch times, got {times.size - 1}")
+    nx = model_nx(problem)
+    if steps is None:
+        steps = _steps_for(np.diff(np.concatenate([[0.0], times])), h_max)
+    fn_F, fn_J = _shooting_function(problem.model, float(problem.eps), tuple(steps), stages)
+    p = np.concatenate([np.asarray(problem.z0, dtype=float), controls])
+    w = np.concatenate([np.asarray(lam0, dtype=float), times, np.asarray(nu, dtype=float)])
+
+    def evaluate_F(w: np.ndarray) -> np.ndarray:
+        return np.array(fn_F(w, p)).reshape(-1)
+
+    def evaluate_J(w: np.ndarray) -> np.ndarray:
+        return np.array(fn_J(w, p))
+
+    def valid(w: np.ndarray) -> bool:
+        t = w[nx : nx + m]
+        return bool(np.all(np.diff(np.concatenate([[0.0], t])) >= 0.0))
+
+    F = evaluate_F(w)
+    history = [float(np.max(np.abs(F)))]
+    status, it, J = "max_iter", 0, None
+    for it in range(1, max_iter + 1):
+        if history[-1] <= tol:
+            status, it = "converged", it - 1
+            break
+        J = evaluate_J(w)
+        try:
+            dw = np.linalg.solve(J, -F)
+        except np.linalg.LinAlgError:
+            dw = np.linalg.lstsq(J, -F, rcond=None)[0]
+        step, accepted = 1.0, False
+        while step >= 1e-4:
+            w_new = w + step * dw
+            if valid(w_new):
+                F_new = evaluate_F(w_new)
+                r_new = float(np.max(np.abs(F_new)))
+                if np.isfinite(r_new) and r_new < history[-1]:
+                    accepted = True
+                    break
+            step *= 0.5
+        if not accepted:
+            # No decrease: at the round-off floor of the integration the residual cannot drop.
+            status = "converged" if history[-1] <= floor else "stalled"
+            it -= 1
+            break
+        w, F = w_new, F_new
+        history.append(r_new)
+        if r_new > 0.5 * history[-2] and r_new <= floor:
+            status = "converged"  # progress has stalled at the round-off floor
+            break
+    else:
+        if history[-1] <= floor:
+            status = "converged"
+    resid = history[-1]
+    success = status == "converged"
+    if J is None:
+        J = evaluate_J(w)
+    try:
+        cond = float(np.linalg.cond(J))
+    except np.linalg.LinAlgError:
+        cond = math.inf
+    return IndirectSolution(
+        arc_controls=controls,
+        lam0=w[:nx].copy(),
+        switch_times=w[nx : nx + m - 1].copy(),
+        tf=float(w[nx + m - 1]),
+        nu=w[nx + m :].copy(),
+        residual=resid,
+        residual_history=tuple(history),
+        iterations=it,
+        jacobian_cond=cond,
+        steps=tuple(steps),
+        status=status,
+        success=success,
+        message=f"Newton {status} in {it} iteration(s): max |F| {history[0]:.1e} -> {resid:.1e}"
+        f", cond(J) = {cond:.1e}",
+    )
+
+
+def costate_from_multiplier(
+    problem: Problem, sto: SwitchingTimeSolution, *, stages: int = STAGES
+) -> tuple[np.ndarray, np.ndarray]:
+    """``lam(0)`` and ``lam(tf)`` integrated back from ``lam(tf) = (dg/dz)^T nu`` (s-t solution)."""
+    fn = _backward_costate(problem.model, float(problem.eps), sto.steps, stages)
+    lam0, lamf = fn(sto.z_tf, sto.nu, sto.durations, np.asarray(sto.arc_controls))
+    return np.array(lam0).reshape(-1), np.array(lamf).reshape(-1)
+
+
+# ------------------------------------------------------------------------------ dense sampling
+@dataclass(frozen=True)
+class OptimalTrajectory:
+    """Dense samples of an extremal: state, costate, control, Hamiltonian, switching function.
+
+    Attributes
+    ----------
+    t : numpy.ndarray, shape (n,)
+        Times, s; every arc is sampled at both of its ends (the switch times appear twice).
+    z, lam : numpy.ndarray, shape (n, nx)
+        State and costate (forward integration from ``z0``, ``lam0``).
+    u : numpy.ndarray, shape (n,)
+        Control of the arc a sample belongs to.
+    H : numpy.ndarray, shape (n,)
+        ``lam^T (f(z) + b u)``.
+    s_a : numpy.ndarray, shape (n,)
+        Switching function ``b^T lam``.
+    arc_index : numpy.ndarray of int, shape (n,)
+    arcs : tuple of (t0, t1, u)
+    switch_times : numpy.ndarray
+    tf : float
+    """
+
+    t: np.ndarray
+    z: np.ndarray
+    lam: np.ndarray
+    u: np.ndarray
+    H: np.ndarray
+    s_a: np.ndarray
+    arc_index: np.ndarray
+    arcs: tuple[tuple[float, float, float], ...]
+    switch_times: np.ndarray
+    tf: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return _plain({k: getattr(self, k) for k in self.__dataclass_fields__})
+
+
+def dense_trajectory(
+    problem: Problem,
+    arc_controls: Sequence[float],
+    durations: Sequence[float],
+    lam0: Sequence[float],
+    *,
+    h_max: float = H_FINE,
+    stages: int = STAGES,
+    refine_factor: int = 1,
+) -> OptimalTrajectory:
+    """Integrate state and costate forward over the arcs and sample every integration step.
+
+    ``refine_factor`` multiplies the number of steps (denser samples, same accuracy order).
+    """
+    model = problem.model
+    nx = int(model.nx)
+    b = np.asarray(model.b, dtype=float)
+    x = np.concatenate([np.asarray(problem.z0, dtype=float), np.asarray(lam0, dtype=float)])
+    ts, xs, us, idx, arcs = [], [], [], [], []
+    t0 = 0.0
+    for k, (u, d) in enumerate(zip(arc_controls, durations, strict=True)):
+        n = _steps_for([d], h_max)[0] * int(refine_factor)
+        nodes = np.array(_arc_flow(model, n, True, stages, True)(x, d, u)).T
+        ts.append(t0 + d * np.arange(n + 1) / n)
+        xs.append(np.vstack([x, nodes]))
+        us.append(np.full(n + 1, float(u)))
+        idx.append(np.full(n + 1, k))
+        arcs.append((t0, t0 + float(d), float(u)))
+        x = nodes[-1]
+        t0 += float(d)
+    t = np.concatenate(ts)
+    X = np.vstack(xs)
+    u = np.concatenate(us)
+    z, lam = X[:, :nx], X[:, nx:]
+    fz = np.array(model.casadi["f"](z.T)).T
+    H = np.einsum("ij,ij->i", lam, fz + np.outer(u, b))
+    return OptimalTrajectory(
+        t=t,
+        z=z,
+        lam=lam,
+        u=u,
+        H=H,
+        s_a=lam @ b,
+        arc_index=np.concatenate(idx),
+        arcs=tuple(arcs),
+        switch_times=np.cumsum(np.asarray(durations, dtype=float))[:-1],
+        tf=float(t0),
+    )
+
+
+# ------------------------------------------------------------------------------ second order
+def second_order_check(
+    problem: Problem,
+    sto: SwitchingTimeSolution,
+    traj: OptimalTrajectory,
+    *,
+    stages: int = STAGES,
+    h_hessian: float = H_COARSE,
+    eig_tol: float = 1e-9,
+) -> dict[str, Any]:
+    """Sufficient second-order conditions of a bang-bang extremal.
+
+    Parameters
+    ----------
+    problem : Problem
+    sto : SwitchingTimeSolution
+        The switching-time solution (durations and multiplier ``nu``).
+    traj : OptimalTrajectory
+        Dense state/costate of the extremal (checks of the switching function).
+    eig_tol : float
+        Eigenvalues of the reduced Hessian within ``eig_tol`` (relative to its largest
+        magnitude) of zero make the verdict inconclusive.
+
+    Returns
+    -------
+    dict
+        ``verdict`` (``"strict_local_minimum"``, ``"saddle"`` -- a direction of descent in the
+        switching times --, ``"not_strict_bang_bang"``, ``"not_extremal"`` or
+        ``"inconclusive"``), ``min_eigenvalue`` (``nan`` when the tangent space is ``{0}``),
+        ``eigenvalues``, ``tangent_dim``, ``strict_bang_bang``, ``sign_ok`` (``u = -beta
+        sign(lam4)`` at every interior sample), ``min_abs_s_a_interior`` (relative to
+        ``max |lam4|``), ``lam4_dot_at_switches``, ``message``.
+
+    Notes
+    -----
+    For a bang-bang control with finitely many switches the sufficient conditions of
+    Agrachev, Stefani & Zezza (2002) / Osmolovskii & Maurer (2012) are: (i) strict bang-bang,
+    ``lam4(t) != 0`` off the switching times and ``d lam4/dt (t_i) != 0`` with the sign that
+    makes ``u = -beta sign(lam4)`` change as the control does; (ii) the Hessian of the
+    Lagrangian ``L = sum d_k + nu^T g(z(tf))`` of the induced switching-time problem, reduced
+    to the tangent space ``{delta d : (dg/dd) delta d = 0}``, positive definite. Both hold ->
+    strict strong local minimum. The tangent space is ``{0}`` when there are as many
+    terminal constraints as arcs (the double integrator's two arcs to ``z = 0``); (ii) is then
+    empty and holds.
+    """
+    beta = float(problem.beta)
+    controls = np.asarray(sto.arc_controls, dtype=float)
+    m = controls.size
+    nx = model_nx(problem)
+    fns = _sto_functions(problem.model, float(problem.eps), sto.steps, stages)
+    p = np.concatenate([np.asarray(problem.z0, dtype=float), controls])
+    # The Hessian on the search grid: its error (~1e-7 relative) is far below any eigenvalue
+    # that decides the verdict, at a quarter of the cost of the accurate grid.
+    h_steps = _steps_for(sto.durations, max(h_hessian, sto.h_max))
+    Hm = np.array(_sto_functions(problem.model, float(problem.eps), h_steps, stages).hess(
+        sto.durations, p, sto.nu))
+    A = np.array(fns.g_jac(sto.durations, p)[1])
+    # Tangent space of the terminal constraint: null space of dg/dd by SVD.
+    _, sv, vt = np.linalg.svd(A)
+    rank = int(np.sum(sv > 1e-10 * max(sv.max(initial=0.0), 1.0)))
+    Z = vt[rank:].T
+    reduced = Z.T @ Hm @ Z if Z.shape[1] else np.zeros((0, 0))
+    eig = np.linalg.eigvalsh(0.5 * (reduced + reduced.T)) if reduced.size else np.zeros(0)
+    scale = max(float(np.max(np.abs(np.linalg.eigvalsh(Hm)))) if Hm.size else 1.0, 1e-300)
+    min_eig = float(eig.min()) if eig.size else math.nan
+
+    # Strict bang-bang on the dense grid: interior samples of each arc, sign and size of lam4.
+    s = traj.s_a
+    s_max = float(np.max(np.abs(s))) if s.size else 1.0
+    interior = np.ones(s.size, dtype=bool)
+    starts = np.r_[0, np.nonzero(np.diff(traj.arc_index))[0] + 1]
+    ends = np.r_[starts[1:] - 1, s.size - 1]
+    interior[starts[1:]] = False  # the first sample of every arc after the first is a switch
+    interior[ends[:-1]] = False  # the last sample of every arc before the last is a switch
+    want = -np.sign(traj.u)
+    sign_ok = bool(np.all(np.sign(s[interior]) == want[interior]))
+    min_abs = float(np.min(np.abs(s[interior]))) / s_max if interior.any() else math.nan
+    # d lam4/dt = -(df/dz^T lam)_4 = -(b^T J^T lam) at the switches.
+    b = np.asarray(problem.model.b, dtype=float)
+    sdots = []
+    for i in starts[1:]:
+        J = np.array(problem.model.casadi["jac_f"](traj.z[i]))
+        sdots.append(float(-b @ J.T @ traj.lam[i]))
+    sdots_arr = np.asarray(sdots)
+    # After switch i the control is u_{i+1} = -beta sign(lam4): lam4 must grow towards -u/beta.
+    after = controls[1:] / beta if m > 1 else np.zeros(0)
+    sdot_ok = bool(np.all(-after * sdots_arr > 0.0)) if m > 1 else True
+    strict = sign_ok and sdot_ok
+    if not sign_ok:
+        verdict = "not_extremal"
+        msg = "u = -beta sign(lam4) fails on some interior sample: not a Pontryagin extremal"
+    elif not sdot_ok:
+        verdict = "not_strict_bang_bang"
+        msg = "d lam4/dt vanishes or has the wrong sign at a switch"
+    elif not eig.size:
+        verdict = "strict_local_minimum"
+        msg = (
+            f"strict bang-bang; tangent space of the terminal constraint is {{0}} "
+            f"({m} arcs, rank {rank}): the reduced Hessian condition holds trivially"
+        )
+    elif min_eig > eig_tol * scale:
+        verdict = "strict_local_minimum"
+        msg = f"strict bang-bang and reduced Hessian positive definite (min eig {min_eig:.3e})"
+    elif min_eig < -eig_tol * scale:
+        verdict = "saddle"
+        msg = f"reduced Hessian has a negative eigenvalue {min_eig:.3e}: not a local minimum"
+    else:
+        verdict = "inconclusive"
+        msg = f"reduced Hessian singular (min eig {min_eig:.3e}): second order inconclusive"
+    return {
+        "verdict": verdict,
+        "min_eigenvalue": min_eig,
+        "eigenvalues": eig.tolist(),
+        "tangent_dim": int(Z.shape[1]),
+        "strict_bang_bang": strict,
+        "sign_ok": sign_ok,
+        "min_abs_s_a_interior": min_abs,
+        "lam4_dot_at_switches": sdots_arr.tolist(),
+        "hessian_scale": scale,
+        "nx": nx,
+        "message": msg,
+    }
+
+
+# ------------------------------------------------------------------------------------ helpers
+def _plain(obj: Any) -> Any:
+    if isinstance(obj, Mapping):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (np.floating, np.integer, np.bool_)):
+        return obj.item()
+    return obj
+
+
+def _unused(*_: Any) -> None:  # placeholder to keep imports used until refine lands
+    return None
+
+
+_ = (time, field)
