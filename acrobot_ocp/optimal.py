@@ -343,8 +343,10 @@ def _kkt_newton(
     Returns ``d, nu, H, iterations, max|g|, max|stationarity|, status``.
     """
     fns = _sto_functions(problem.model, float(problem.eps), steps, stages)
-    hfns = fns if hess_steps is None else _sto_functions(
-        problem.model, float(problem.eps), hess_steps, stages
+    hfns = (
+        fns
+        if hess_steps is None
+        else _sto_functions(problem.model, float(problem.eps), hess_steps, stages)
     )
     p = np.concatenate([np.asarray(problem.z0, dtype=float), np.asarray(controls, dtype=float)])
     d, nu = np.asarray(d0, dtype=float).copy(), np.asarray(nu0, dtype=float).copy()
@@ -940,8 +942,11 @@ def second_order_check(
     # The Hessian on the search grid: its error (~1e-7 relative) is far below any eigenvalue
     # that decides the verdict, at a quarter of the cost of the accurate grid.
     h_steps = _steps_for(sto.durations, max(h_hessian, sto.h_max))
-    Hm = np.array(_sto_functions(problem.model, float(problem.eps), h_steps, stages).hess(
-        sto.durations, p, sto.nu))
+    Hm = np.array(
+        _sto_functions(problem.model, float(problem.eps), h_steps, stages).hess(
+            sto.durations, p, sto.nu
+        )
+    )
     A = np.array(fns.g_jac(sto.durations, p)[1])
     # Tangent space of the terminal constraint: null space of dg/dd by SVD.
     _, sv, vt = np.linalg.svd(A)
@@ -1023,8 +1028,492 @@ def _plain(obj: Any) -> Any:
     return obj
 
 
-def _unused(*_: Any) -> None:  # placeholder to keep imports used until refine lands
-    return None
+# ------------------------------------------------------------------------ result and the chain
+@dataclass(frozen=True, eq=False)
+class OptimalResult:
+    """The refined time-optimal bang-bang solution of one problem.
+
+    Attributes
+    ----------
+    tf : float
+        Optimal final time, s.
+    arc_controls : tuple of float
+        Control on each arc (``+-beta``).
+    switch_times : numpy.ndarray, shape (m-1,)
+        Switching times, s.
+    lam0 : numpy.ndarray, shape (nx,)
+        Initial costate (``H = -1`` normalisation).
+    nu : numpy.ndarray, shape (ng,)
+        Terminal multiplier, ``lam(tf) = (dg/dz)^T nu``.
+    trajectory : OptimalTrajectory or None
+        Dense state, costate, ``H`` and ``s_a`` along the solution.
+    pmp : PMPReport or None
+        :func:`acrobot_ocp.pmp.verify` of the solution (``None`` when not run).
+    second_order : dict
+        See :func:`second_order_check` (``verdict``, ``min_eigenvalue``, ``strict_bang_bang``).
+    local_optima : tuple of dict
+        Every distinct local optimum of the multi-start search: ``tf``, ``signature``,
+        ``arc_controls``, ``switch_times``, ``sources`` (starts that reached it), ``best``.
+    stage_times : dict
+        Wall time per stage, s (``feedback``, ``direct``, ``structure``, ``search``,
+        ``switching_time``, ``indirect``, ``second_order``, ``doubling``, ``pmp``).
+    status : str
+        ``"optimal"`` (every check passed), ``"extremal"`` (PMP holds, second order not a
+        strict minimum), ``"unverified"`` (a check failed), ``"fallback_feedback"`` (no
+        refinement better than the feedback law) or ``"failed"``.
+    success : bool
+    message : str
+    sto : SwitchingTimeSolution or None
+        The switching-time solution of the chosen structure.
+    indirect : IndirectSolution or None
+    tf_switching_time, tf_indirect : float
+        ``tf`` of the two solutions (they agree to integration accuracy).
+    tf_doubling_change : float
+        ``|tf(h/2) - tf(h)|`` of the switching-time solution with halved steps, s.
+    tf_feedback, tf_direct : float
+        Final times of the inputs (``nan`` when not given).
+    structure : SwitchingStructure or None
+        The structure detected on the direct solution.
+    problem : Problem
+    """
+
+    tf: float
+    arc_controls: tuple[float, ...]
+    switch_times: np.ndarray
+    lam0: np.ndarray
+    nu: np.ndarray
+    trajectory: OptimalTrajectory | None
+    pmp: Any
+    second_order: Mapping[str, Any]
+    local_optima: tuple[Mapping[str, Any], ...]
+    stage_times: Mapping[str, float]
+    status: str
+    success: bool
+    message: str
+    sto: SwitchingTimeSolution | None = None
+    indirect: IndirectSolution | None = None
+    tf_switching_time: float = math.nan
+    tf_indirect: float = math.nan
+    tf_doubling_change: float = math.nan
+    tf_feedback: float = math.nan
+    tf_direct: float = math.nan
+    structure: Any = None
+    problem: Problem | None = field(default=None, repr=False)
+
+    @property
+    def signature(self) -> str:
+        return "".join("+" if u > 0 else "-" for u in self.arc_controls)
+
+    @property
+    def durations(self) -> np.ndarray:
+        return np.diff(np.concatenate([[0.0], self.switch_times, [self.tf]]))
+
+    @property
+    def gap_percent(self) -> float:
+        """``100 (tf_feedback - tf) / tf``."""
+        return 100.0 * (self.tf_feedback - self.tf) / self.tf
+
+    def to_dict(self, *, samples: bool = False) -> dict[str, Any]:
+        """Plain data for JSON (dense samples only with ``samples=True``)."""
+        out: dict[str, Any] = {
+            "tf": self.tf,
+            "arc_controls": list(self.arc_controls),
+            "signature": self.signature,
+            "switch_times": self.switch_times,
+            "lam0": self.lam0,
+            "nu": self.nu,
+            "second_order": dict(self.second_order),
+            "local_optima": [dict(o) for o in self.local_optima],
+            "stage_times": dict(self.stage_times),
+            "status": self.status,
+            "success": self.success,
+            "message": self.message,
+            "tf_switching_time": self.tf_switching_time,
+            "tf_indirect": self.tf_indirect,
+            "tf_doubling_change": self.tf_doubling_change,
+            "tf_feedback": self.tf_feedback,
+            "tf_direct": self.tf_direct,
+            "gap_percent": self.gap_percent,
+            "sto": self.sto.to_dict() if self.sto is not None else None,
+            "indirect": self.indirect.to_dict() if self.indirect is not None else None,
+            "structure": self.structure.to_dict() if self.structure is not None else None,
+        }
+        if self.pmp is not None:
+            out["pmp"] = self.pmp.to_dict(samples=samples)
+        if samples and self.trajectory is not None:
+            out["trajectory"] = self.trajectory.to_dict()
+        return _plain(out)
+
+    def plot(self, fig: Any = None) -> Any:
+        """States, control, switching function and Hamiltonian (:func:`plots.plot_optimal`)."""
+        from .plots import plot_optimal
+
+        return plot_optimal(self, fig=fig)
 
 
-_ = (time, field)
+def _signature(controls: Sequence[float]) -> str:
+    return "".join("+" if u > 0 else "-" for u in controls)
+
+
+def _neighbours(
+    controls: Sequence[float], durations: Sequence[float]
+) -> list[tuple[str, list[float], list[float]]]:
+    """Structures with one or two arcs more or less than ``controls`` (deterministic order)."""
+    u = [float(c) for c in controls]
+    d = [float(x) for x in durations]
+    m = len(u)
+    tf = sum(d)
+    short = 0.05 * tf / max(m, 1)
+    out: list[tuple[str, list[float], list[float]]] = []
+    # +1: a short opposite arc at the end / at the start.
+    out.append(("+1 end", [*u, -u[-1]], [*d[:-1], max(d[-1] - short, short), short]))
+    out.append(("+1 start", [-u[0], *u], [short, max(d[0] - short, short), *d[1:]]))
+    if m >= 2:
+        # -1: drop the last / the first arc (its time goes to the neighbour).
+        out.append(("-1 end", u[:-1], [*d[:-2], d[-2] + d[-1]]))
+        out.append(("-1 start", u[1:], [d[0] + d[1], *d[2:]]))
+    # +2: split the longest arc (u, -u, u) around its middle.
+    k = int(np.argmax(d))
+    third = d[k] / 3.0
+    out.append(("+2 split", [*u[:k], u[k], -u[k], u[k], *u[k + 1 :]],
+                [*d[:k], third, third, third, *d[k + 1 :]]))  # fmt: skip
+    if m >= 3:
+        # -2: drop the shortest interior arc; its neighbours (equal controls) merge.
+        j = 1 + int(np.argmin(d[1:-1]))
+        out.append(("-2 merge", [*u[: j - 1], u[j - 1], *u[j + 2 :]],
+                    [*d[: j - 1], d[j - 1] + d[j] + d[j + 1], *d[j + 2 :]]))  # fmt: skip
+    return out
+
+
+def _repair(traj: OptimalTrajectory) -> tuple[list[float], list[float]] | None:
+    """Insert an opposite arc where ``u = -beta sign(lam4)`` fails (a non-extremal optimum)."""
+    bad = np.sign(traj.s_a) == np.sign(traj.u)
+    bad &= np.abs(traj.s_a) > 1e-9 * max(float(np.max(np.abs(traj.s_a))), 1e-300)
+    if not bad.any():
+        return None
+    i = int(np.nonzero(bad)[0][0])
+    k = int(traj.arc_index[i])
+    run = np.nonzero(bad & (traj.arc_index == k))[0]
+    ta, tb = float(traj.t[run[0]]), float(traj.t[run[-1]])
+    t0, t1, u = traj.arcs[k]
+    tb = max(tb, ta + 1e-3 * (t1 - t0))
+    controls = [a[2] for a in traj.arcs]
+    durations = [a[1] - a[0] for a in traj.arcs]
+    new_u = [*controls[:k], u, -u, u, *controls[k + 1 :]]
+    new_d = [*durations[:k], max(ta - t0, 1e-6), tb - ta, max(t1 - tb, 1e-6), *durations[k + 1 :]]
+    return new_u, new_d
+
+
+def _setting(problem: Problem, key: str, given: Any, default: Any) -> Any:
+    if given is not None:
+        return given
+    return problem.section("optimal").get(key, default)
+
+
+def refine(
+    problem: Problem,
+    direct: Any = None,
+    *,
+    feedback: Any = None,
+    seed: int | None = None,
+    n_starts: int | None = None,
+    N_list: Sequence[int] | None = None,
+    tol: float | None = None,
+    max_arcs: int | None = None,
+    h_max: float = H_FINE,
+    h_search: float = H_COARSE,
+    check_doubling: bool = True,
+    verify_pmp: bool = True,
+    neighbours: bool = True,
+) -> OptimalResult:
+    """The true time-optimal solution: structure -> switching times -> indirect -> checks.
+
+    Parameters
+    ----------
+    problem : Problem
+        Its ``[optimal]`` table may set ``seed``, ``n_starts``, ``N_list``, ``tol``,
+        ``max_arcs``; explicit arguments win.
+    direct : OCPResult, optional
+        A direct solution; its structure (:func:`~acrobot_ocp.structure.detect_structure`) is
+        a start of the search and its ``tf`` an upper reference.
+    feedback : Trajectory, optional
+        The feedback law's trajectory (simulated when ``None`` and the model is an acrobot);
+        its arcs are a start, and the result is never worse than it.
+    seed : int
+        Seed of the perturbed starts (default 0): the result is deterministic for a seed.
+    n_starts : int
+        Number of randomly perturbed starts around the best structure (default 2).
+    N_list : sequence of int
+        Extra direct solutions on these grids are solved (warm-started from the feedback) and
+        their structures used as starts (default none: each costs a direct solve).
+    tol : float
+        Tolerance of the switching-time polish on the KKT residual (default 1e-12).
+    max_arcs : int
+        Structures with more arcs are not tried (default 40).
+    h_max, h_search : float
+        Step bounds of the accurate and of the search integrations, s.
+    check_doubling : bool
+        Re-solve with halved steps and report ``tf_doubling_change``.
+    verify_pmp : bool
+        Run :func:`acrobot_ocp.pmp.verify` on the result.
+    neighbours : bool
+        Try the structures with one or two arcs more or fewer.
+
+    Returns
+    -------
+    OptimalResult
+        Failures are data: the best solution found is returned with a status saying why; it
+        is never slower than the feedback law (``status = "fallback_feedback"`` then).
+    """
+    seed = int(_setting(problem, "seed", seed, 0))
+    n_starts = int(_setting(problem, "n_starts", n_starts, 2))
+    N_list = tuple(_setting(problem, "N_list", N_list, ()))
+    tol = float(_setting(problem, "tol", tol, 1e-12))
+    max_arcs = int(_setting(problem, "max_arcs", max_arcs, 40))
+    if n_starts < 0 or max_arcs < 1:
+        raise ValueError(f"n_starts must be >= 0 and max_arcs >= 1, got {n_starts}, {max_arcs}")
+    from .structure import detect_structure, structure_from_trajectory
+
+    times: dict[str, float] = {}
+    notes: list[str] = []
+
+    def timed(stage: str, start: float) -> None:
+        times[stage] = times.get(stage, 0.0) + time.perf_counter() - start
+
+    # ---- inputs: feedback and direct solutions, their structures
+    t0 = time.perf_counter()
+    if feedback is None and hasattr(problem.model, "params"):
+        from .simulate import simulate
+
+        feedback = simulate(problem)
+        timed("feedback", t0)
+    tf_fb = math.nan
+    starts: list[tuple[str, list[float], list[float]]] = []
+    fb_struct = None
+    t0 = time.perf_counter()
+    if feedback is not None:
+        try:
+            fb_struct = structure_from_trajectory(feedback, problem)
+            if fb_struct.n_arcs and math.isfinite(fb_struct.tf):
+                tf_fb = fb_struct.tf
+                starts.append(("feedback", list(fb_struct.arc_controls), list(fb_struct.durations)))
+        except ValueError as exc:
+            notes.append(f"feedback arcs unusable: {exc}")
+    directs = [direct] if direct is not None else []
+    timed("structure", t0)
+    if N_list:
+        from .ocp import solve_min_time
+
+        t0 = time.perf_counter()
+        for N in N_list:
+            directs.append(solve_min_time(problem, guess=feedback, N=int(N)))
+        timed("direct", t0)
+    t0 = time.perf_counter()
+    structure = None
+    tf_direct = math.nan
+    for k, res in enumerate(directs):
+        try:
+            st = detect_structure(res, beta=problem.beta)
+        except ValueError as exc:
+            notes.append(f"direct #{k}: {exc}")
+            continue
+        if k == 0:
+            structure = st
+            tf_direct = float(res.tf) if getattr(res, "success", True) else math.nan
+        if st.status in ("singular_candidate", "chattering"):
+            notes.append(f"direct N={len(res.u)}: {st.status}")
+        starts.append((f"direct N={len(res.u)}", list(st.arc_controls), list(st.durations)))
+    if not starts:
+        # No guess at all (e.g. the double integrator alone): both one-switch structures.
+        beta = float(problem.beta)
+        starts = [
+            ("default +-", [beta, -beta], [1.0, 1.0]),
+            ("default -+", [-beta, beta], [1.0, 1.0]),
+        ]
+    timed("structure", t0)
+
+    # ---- search: switching-time optimisation from every start (accurate polish later)
+    t0 = time.perf_counter()
+    optima: dict[tuple[str, int], dict[str, Any]] = {}
+    tried: set[tuple[str, tuple[float, ...]]] = set()
+
+    def run(
+        label: str, controls: list[float], durations: list[float]
+    ) -> SwitchingTimeSolution | None:
+        if not controls or len(controls) > max_arcs or sum(durations) <= 0.0:
+            return None
+        key = (_signature(controls), tuple(np.round(durations, 3)))
+        if key in tried:
+            return None
+        tried.add(key)
+        sol = solve_switching_times(
+            problem, controls, durations, h_max=h_max, h_search=h_search, polish=False
+        )
+        if not sol.success or not np.isfinite(sol.tf):
+            return sol
+        okey = (_signature(sol.arc_controls), round(sol.tf * 1e6))
+        entry = optima.setdefault(
+            okey,
+            {
+                "tf": sol.tf,
+                "signature": okey[0],
+                "arc_controls": list(sol.arc_controls),
+                "switch_times": sol.switch_times.tolist(),
+                "durations": sol.durations.tolist(),
+                "sources": [],
+            },
+        )
+        entry["sources"].append(label)
+        return sol
+
+    for label, u, d in starts:
+        run(label, u, d)
+
+    def best_entry() -> dict[str, Any] | None:
+        return min(optima.values(), key=lambda e: e["tf"]) if optima else None
+
+    best = best_entry()
+    if best is not None:
+        rng = np.random.default_rng(seed)
+        base_u, base_d = best["arc_controls"], best["durations"]
+        if neighbours:
+            for label, u, d in _neighbours(base_u, base_d):
+                run(label, u, d)
+        for j in range(n_starts):
+            pert = np.asarray(base_d) * (1.0 + 0.2 * rng.standard_normal(len(base_d)))
+            run(f"perturbed #{j}", base_u, list(np.abs(pert)))
+    timed("search", t0)
+
+    # ---- accurate solution of the best structure, indirect polish, checks (repair on failure)
+    sto = ind = traj = None
+    second: dict[str, Any] = {"verdict": "not_run", "min_eigenvalue": math.nan}
+    for _attempt in range(3):
+        best = best_entry()
+        if best is None:
+            break
+        t0 = time.perf_counter()
+        sto = solve_switching_times(
+            problem, best["arc_controls"], best["durations"], h_max=h_max,
+            h_search=h_search, tol=tol,
+        )  # fmt: skip
+        timed("switching_time", t0)
+        if not sto.success:
+            notes.append(f"accurate switching-time solve failed: {sto.message}")
+            break
+        t0 = time.perf_counter()
+        lam0_guess, _ = costate_from_multiplier(problem, sto)
+        ind = shoot_indirect(
+            problem, sto.arc_controls, sto.switch_times, sto.tf, lam0_guess, sto.nu,
+            h_max=h_max, steps=sto.steps,
+        )  # fmt: skip
+        timed("indirect", t0)
+        t0 = time.perf_counter()
+        lam0 = ind.lam0 if ind.success else lam0_guess
+        traj = dense_trajectory(problem, sto.arc_controls, sto.durations, lam0, h_max=h_max)
+        second = second_order_check(problem, sto, traj)
+        timed("second_order", t0)
+        if second["verdict"] != "not_extremal":
+            break
+        fix = _repair(traj)
+        if fix is None:
+            break
+        t0 = time.perf_counter()
+        before = len(optima)
+        run("repair", *fix)
+        timed("search", t0)
+        notes.append("lam4 had the wrong sign inside an arc: an opposite arc was inserted")
+        new_best = best_entry()
+        if len(optima) == before or new_best is None or new_best["tf"] >= sto.tf - 1e-9:
+            break
+
+    # ---- doubling check and PMP
+    tf_doubling = math.nan
+    if check_doubling and sto is not None and sto.success:
+        t0 = time.perf_counter()
+        fine2 = solve_switching_times(
+            problem, sto.arc_controls, sto.durations, h_max=h_max / 2, h_search=h_search, tol=tol
+        )
+        if fine2.success:
+            tf_doubling = abs(fine2.tf - sto.tf)
+        timed("doubling", t0)
+
+    for entry in optima.values():
+        entry["best"] = best is not None and entry is best
+    local = tuple(sorted(optima.values(), key=lambda e: e["tf"]))
+
+    if sto is None or not sto.success:
+        status, success = "failed", False
+        tf, controls, switches = math.nan, (), np.zeros(0)
+        lam0, nu = np.full(problem.model.nx, math.nan), np.zeros(0)
+    else:
+        tf, controls = (ind.tf if ind is not None and ind.success else sto.tf), sto.arc_controls
+        switches = ind.switch_times if ind is not None and ind.success else sto.switch_times
+        lam0 = (
+            ind.lam0
+            if ind is not None and ind.success
+            else costate_from_multiplier(problem, sto)[0]
+        )
+        nu = ind.nu if ind is not None and ind.success else sto.nu
+        ok_ind = ind is not None and ind.success
+        if not ok_ind:
+            status = "unverified"
+            notes.append(f"indirect shooting: {ind.message if ind else 'not run'}")
+        elif second["verdict"] == "strict_local_minimum":
+            status = "optimal"
+        else:
+            status = "extremal"
+        success = ok_ind
+
+    # Never worse than the feedback law.
+    if fb_struct is not None and math.isfinite(tf_fb) and not (tf <= tf_fb + 1e-9):
+        notes.append(
+            f"no refinement beat the feedback law (best {tf:.6g} s vs {tf_fb:.6g} s): "
+            "returning the feedback arcs"
+        )
+        status, success = "fallback_feedback", False
+        tf, controls, switches = tf_fb, fb_struct.arc_controls, fb_struct.switch_times
+        lam0, nu, traj = np.full(problem.model.nx, math.nan), np.zeros(0), None
+
+    pmp = None
+    if verify_pmp and controls:
+        t0 = time.perf_counter()
+        from .pmp import verify
+
+        view = OptimalResult(
+            tf, tuple(controls), np.asarray(switches), lam0, nu, traj, None, second, local,
+            times, status, success, "",
+        )  # fmt: skip
+        pmp = verify(problem, view, tol=1e-8)
+        timed("pmp", t0)
+
+    msg = (
+        f"{status}: tf = {tf:.12g} s, structure {_signature(controls)} "
+        f"({len(controls)} arcs), second order {second.get('verdict')}, "
+        f"{len(local)} local optim{'um' if len(local) == 1 else 'a'} found"
+    )
+    if notes:
+        msg += "; " + "; ".join(notes)
+    return OptimalResult(
+        tf=float(tf),
+        arc_controls=tuple(float(c) for c in controls),
+        switch_times=np.asarray(switches, dtype=float),
+        lam0=np.asarray(lam0, dtype=float),
+        nu=np.asarray(nu, dtype=float),
+        trajectory=traj,
+        pmp=pmp,
+        second_order=second,
+        local_optima=local,
+        stage_times=dict(times),
+        status=status,
+        success=success,
+        message=msg,
+        sto=sto,
+        indirect=ind,
+        tf_switching_time=sto.tf if sto is not None else math.nan,
+        tf_indirect=ind.tf if ind is not None else math.nan,
+        tf_doubling_change=tf_doubling,
+        tf_feedback=tf_fb,
+        tf_direct=tf_direct,
+        structure=structure,
+        problem=problem,
+    )

@@ -220,7 +220,7 @@ def detect_structure(
     arcs: list[int] = []
     times: list[float] = []
     starts: list[int] = []
-    for start, stop, sg in blocks:
+    for start, _stop, sg in blocks:
         if not arcs:
             arcs.append(sg)
             starts.append(start)
