@@ -505,3 +505,98 @@ def plot_comparison(case: Any, fig: Figure | None = None) -> Figure:
 
 
 __all__ += ["plot_comparison"]
+
+
+# ------------------------------------------------------------------------------ direct OCP
+def plot_ocp(result: Any, fig: Figure | None = None, reference: Any = None) -> Figure:
+    """States and control of a direct solution (:class:`~acrobot_ocp.ocp.OCPResult`).
+
+    One panel per state component at the nodes, and the piecewise-constant control with the
+    bounds ``±beta``. ``reference`` (a feedback ``Trajectory``) is overlaid dashed, with its
+    final time marked, so the two swing-ups can be compared on one time axis.
+    """
+    nx = result.z_nodes.shape[1]
+    ncols = 2
+    nrows = (nx + 1 + ncols - 1) // ncols
+    fig, axes = _figure(fig, nrows, ncols, figsize=(11.0, 2.6 * nrows + 0.6))
+    labels = (
+        [r"$z_1 = q_1 - \pi/2$ (rad)", r"$z_2 = q_2$ (rad)", r"$p_1$ (kg m$^2$/s)",
+         r"$p_2$ (kg m$^2$/s)"]
+        if nx == 4
+        else [f"$z_{i + 1}$" for i in range(nx)]
+    )  # fmt: skip
+    ref_t = ref_z = ref_u = None
+    if reference is not None:
+        ref = reference.energy_phase() if hasattr(reference, "energy_phase") else reference
+        tf_ref = float(ref.tf)
+        ref_t = np.linspace(0.0, tf_ref, 2000)
+        ref_z = ref.sample(ref_t) if hasattr(ref, "sample") else None
+        ref_u = ref.control(ref_t) if hasattr(ref, "control") else None
+    for i in range(nx):
+        ax = axes[i]
+        ax.plot(result.t_nodes, result.z_nodes[:, i], ".-", ms=3, lw=1.2, label="direct")
+        if ref_z is not None:
+            ax.plot(ref_t, ref_z[:, i], "--", color="0.4", lw=1.0, label="feedback")
+        ax.set_ylabel(labels[i])
+    ax_u = axes[nx]
+    beta = result.problem.beta
+    ax_u.stairs(result.u, result.t_nodes, color="C3", lw=1.4, label="direct")
+    if ref_u is not None:
+        ax_u.plot(ref_t, ref_u, "--", color="0.4", lw=1.0, label="feedback")
+    for sign in (-1.0, 1.0):
+        ax_u.axhline(sign * beta, color="0.6", lw=0.8, ls=":")
+    ax_u.set_ylabel(r"torque $u$ (N m)")
+    for ax in axes[: nx + 1]:
+        ax.axvline(result.tf, color="C0", lw=0.7, ls="--")
+        if ref_t is not None:
+            ax.axvline(ref_t[-1], color="0.4", lw=0.7, ls=":")
+        ax.grid(alpha=0.3)
+        ax.set_xlabel("t (s)")
+    axes[0].legend(loc="best", fontsize=8)
+    for ax in axes[nx + 1 :]:
+        ax.set_visible(False)
+    gap = ""
+    if ref_t is not None and ref_t[-1] > 0:
+        pct = 100.0 * (ref_t[-1] - result.tf) / ref_t[-1]
+        gap = f", feedback {ref_t[-1]:.4f} s ({pct:.2f} % faster)"
+    fig.suptitle(
+        f"{result.problem.name}: direct N = {result.N}, tf = {result.tf:.6f} s{gap}, "
+        f"{result.switch_count} switches, {result.status}"
+    )
+    fig.tight_layout()
+    return fig
+
+
+__all__ += ["plot_ocp"]
+
+
+# ------------------------------------------------------------------- refined optimal solution
+def plot_optimal(result: Any, fig: Figure | None = None) -> Figure:
+    """States, control, switching function ``s_a`` and ``H + 1`` of an ``OptimalResult``."""
+    fig, axes = _figure(fig, 2, 2, figsize=(11.0, 6.5))
+    traj = result.trajectory
+    if traj is None:
+        axes[0].text(0.5, 0.5, f"no trajectory ({result.status})", ha="center")
+        return fig
+    for i in range(traj.z.shape[1]):
+        axes[0].plot(traj.t, traj.z[:, i], label=f"$z_{i + 1}$")
+    axes[0].set(xlabel="t (s)", title=f"state, tf = {result.tf:.10g} s")
+    axes[1].plot(traj.t, traj.u, "C3")
+    axes[1].set(xlabel="t (s)", ylabel="u", title=f"control {result.signature}")
+    axes[2].plot(traj.t, traj.s_a, "C2", label=r"$s_a = b^T \lambda$")
+    axes[2].axhline(0.0, color="k", lw=0.5)
+    axes[2].set(xlabel="t (s)", title="switching function")
+    axes[3].plot(traj.t, traj.H + 1.0, "C4", label="H + 1")
+    axes[3].set(xlabel="t (s)", title="Hamiltonian (H = -1 on an extremal)")
+    for ax in axes:
+        for t in result.switch_times:
+            ax.axvline(t, color="k", lw=0.6, ls=":")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+    fig.suptitle(f"time-optimal solution: {result.status}, second order "
+                 f"{result.second_order.get('verdict')}")  # fmt: skip
+    fig.tight_layout()
+    return fig
+
+
+__all__ += ["plot_optimal"]
