@@ -70,7 +70,7 @@ Method = RK4 | CVODES
 
 #: IPOPT options used unless a problem's ``[direct]`` table or the call overrides them.
 _DEFAULT_TOL = 1e-10
-_DEFAULT_MAX_ITER = 400
+_DEFAULT_MAX_ITER = 200
 #: Tolerance of the acceptance test on the unscaled constraints (continuity defects and the
 #: terminal constraint), independent of IPOPT's own scaled convergence test.
 _FEAS_TOL = 1e-9
@@ -228,6 +228,7 @@ class _Built:
     ng: int
     N: int
     defects: ca.Function  # (w, p) -> (nx, N) physical continuity defects
+    grad_v: ca.Function  # (w, p, lam_g) -> (N,) d(J + lam_g^T g)/dv, the reduced gradient
     # Layout of w = [s, zs_0 .. zs_N, v_0 .. v_{N-1}]: s = tf / T_ref, z = D zs, u = beta v.
     # Layout of g = [(z_0 - z0) / D, (F(z_k, u_k) - z_{k+1}) / D for k < N, g(z_N)].
     # Layout of p = [z0 (nx), beta, eps, T_ref, D (nx), rho].
@@ -324,7 +325,9 @@ def _build(
         opts["ipopt"]["hessian_approximation"] = "limited-memory"
     solver = ca.nlpsol("ocp", "ipopt", {"x": w, "p": p, "f": J, "g": g}, opts)
     defects = ca.Function("defects", [w, p], [defect])
-    return _Built(solver=solver, nx=nx, ng=ng, N=N, defects=defects)
+    lam = sym.sym("lam_g", g.shape[0])
+    grad_v = ca.Function("grad_v", [w, p, lam], [ca.gradient(J + ca.dot(lam, g), v)])
+    return _Built(solver=solver, nx=nx, ng=ng, N=N, defects=defects, grad_v=grad_v)
 
 
 # --------------------------------------------------------------------------------- warm start
@@ -442,6 +445,7 @@ def _solve_once(
     T_ref: float | None = None,
     mult: tuple[np.ndarray, np.ndarray] | None = None,
     tf_min: float = 0.0,
+    fix: np.ndarray | None = None,
 ) -> _Attempt:
     N, nx = built.N, built.nx
     beta = problem.beta
@@ -457,6 +461,11 @@ def _solve_once(
     # 0 < tf <= tf_max: a strictly positive floor keeps h = tf / N away from zero.
     lbx[0], ubx[0] = max(1e-6 * tf_max, tf_min) / T_ref, tf_max / T_ref
     lbx[-N:], ubx[-N:] = -1.0, 1.0
+    if fix is not None:
+        # Fixed switching structure: the intervals marked +-1 are held on that bound.
+        held = fix != 0
+        lbx[-N:][held] = ubx[-N:][held] = fix[held]
+        w0[-N:][held] = fix[held]
     n_g = nx * (N + 1) + built.ng
     start = time.perf_counter()
     kw = {} if mult is None else {"lam_x0": mult[0], "lam_g0": mult[1]}
@@ -483,8 +492,11 @@ def _solve_once(
     mult = T_ref * lam_g[: nx * (N + 1)].reshape(N + 1, nx) / scale
     lam = np.vstack([-mult[0], mult[1:]])
     nu = T_ref * lam_g[nx * (N + 1) :]
-    # Bound multipliers of v = u / beta, rescaled to the bound on u itself.
-    mu_u = T_ref * lam_x[-N:] / beta
+    # Bound multipliers of v = u / beta, rescaled to the bound on u itself. They are taken
+    # from the reduced gradient, -(dJ/dv + lam_g^T dg/dv), which equals IPOPT's lam_x at a
+    # KKT point and is also defined for controls held fixed on a bound.
+    grad_v = np.array(built.grad_v(w, p, lam_g)).ravel()
+    mu_u = -T_ref * grad_v / beta
     ipopt_ok = bool(st.get("success", False)) and status in ("Solve_Succeeded",)
     feasible = (
         max_defect <= feas_tol
@@ -686,6 +698,7 @@ def solve_min_time(
         prev: _Attempt | None = None,
         cap: float = tf_max,
         floor: float = 0.0,
+        fix: np.ndarray | None = None,
     ) -> _Attempt:
         if prev is not None:
             # Next stage of a homotopy on the same grid: the previous primal-dual point in the
@@ -700,7 +713,7 @@ def solve_min_time(
         built = _build(problem.model, n, method, ipopt, eps_key)
         return _solve_once(
             built, problem, g, tf_max=cap, scale=_state_scale(g, problem), rho=rho,
-            strategy=strategy, feas_tol=feas_tol, tf_min=floor,
+            strategy=strategy, feas_tol=feas_tol, tf_min=floor, fix=fix,
         )  # fmt: skip
 
     def ok(a: _Attempt) -> bool:
@@ -741,13 +754,51 @@ def solve_min_time(
         # converges from the feedback warm start; each stage seeds the next with its
         # primal-dual point, down to rho = 0.
         prev: _Attempt | None = None
-        for rho in _RHOS:
+        for rho in _RHOS[:-1]:
             a = run(N, g_N, rho, "regularised-homotopy", prev=prev)
             attempts.append(a)
+            if not (a.ipopt_ok and a.feasible) and prev is not None:
+                # The primal-dual warm start can be too close to the bounds for a stage
+                # that moves far: retry from the previous stage's states and controls only.
+                a = run(N, _Guess(prev.tf, prev.z, prev.u), rho, "regularised-homotopy")
+                attempts.append(a)
             if not (a.ipopt_ok and a.feasible):
                 return None
             prev = a
-        return prev if prev is not None and ok(prev) else None
+        assert prev is not None
+        return fixed_structure(prev, "regularised-homotopy")
+
+    def fixed_structure(src: _Attempt, strategy: str) -> _Attempt | None:
+        # The last stage, rho = 0, with the switching structure of the regularised solution
+        # held: intervals on a bound there (and not next to a switch) are fixed on it, the
+        # others and tf stay free. That problem is a near-square Newton problem and converges
+        # in a few iterations. It is a KKT point of the full problem when every held
+        # interval's bound multiplier has the sign of its bound (mu_u u >= 0); an interval
+        # with the wrong sign is freed and the stage repeated. A final unconstrained polish
+        # from the primal-dual point confirms it on the problem proper.
+        v = src.u / problem.beta
+        fix = np.where(v >= 1 - 1e-3, 1.0, np.where(v <= -1 + 1e-3, -1.0, 0.0))
+        free = fix == 0
+        near = free | np.r_[free[1:], False] | np.r_[False, free[:-1]]
+        fix[near] = 0.0
+        cur = src
+        for _ in range(4):
+            a = run(N, _Guess(cur.tf, cur.z, cur.u), 0.0, strategy, fix=fix)
+            attempts.append(a)
+            if not (a.ipopt_ok and a.feasible):
+                return None
+            wrong = (fix != 0) & (a.mu_u * fix < 0)
+            cur = a
+            if not wrong.any():
+                break
+            fix[wrong] = 0.0
+        else:
+            return None
+        polish = run(N, g_N, 0.0, strategy, prev=cur)
+        attempts.append(polish)
+        if ok(polish):
+            return polish
+        return cur if ok(cur) else None
 
     def grid() -> _Attempt | None:
         # N/4 -> N/2 -> N, each level interpolated into the next. A coarse grid is a

@@ -13,8 +13,14 @@ from acrobot_ocp.reference import DoubleIntegrator, double_integrator_optimum
 # ----------------------------------------------------------------------- double integrator
 @pytest.fixture(scope="module")
 def di_result() -> OCPResult:
+    # The plain direct solve: with the switch exactly on node 50 and every interval on a
+    # bound, the discrete multipliers are not unique (a constant added to lam2 is absorbed by
+    # the bound multipliers, since mean(u) = 0); the interior-point solve from the start picks
+    # the central one, which is the continuous costate.
     problem = Problem(DoubleIntegrator(), np.array([1.0, 0.0]), beta=1.0)
-    return solve_min_time(problem, None, N=100, method=RK4(substeps=1), tf_max=5.0)
+    return solve_min_time(
+        problem, None, N=100, method=RK4(substeps=1), tf_max=5.0, strategies=("direct",)
+    )
 
 
 def test_double_integrator_time_and_structure(di_result: OCPResult) -> None:
@@ -23,6 +29,12 @@ def test_double_integrator_time_and_structure(di_result: OCPResult) -> None:
     assert r.success, r.message
     assert r.strategy == "direct"
     assert abs(r.tf - exact.tf) < 1e-6
+    # The default chain (regularised homotopy first) reaches the same optimum.
+    chain = solve_min_time(r.problem, None, N=100, method=RK4(substeps=1), tf_max=5.0)
+    assert chain.success and chain.strategy == "regularised-homotopy"
+    assert abs(chain.tf - exact.tf) < 1e-6
+    assert np.allclose(chain.u, r.u, atol=1e-6)
+    assert np.allclose(chain.lam_nodes[:, 0], 1.0, atol=1e-6)
     # u = -1 on [0, 1), +1 on [1, 2): the switch falls on node 50 of 100.
     assert np.allclose(r.u[:50], -1.0, atol=1e-6)
     assert np.allclose(r.u[50:], 1.0, atol=1e-6)
@@ -58,3 +70,130 @@ def test_double_integrator_cvodes_and_other_start() -> None:
     assert exact.tf <= r.tf + 1e-9 and r.tf - exact.tf < 4.0 / 40
     r2 = solve_min_time(problem, None, N=40, method=RK4(substeps=2), tf_max=4.0)
     assert r2.success and abs(r2.tf - r.tf) < 1e-7
+
+
+# ---------------------------------------------------------------------------------- acrobot
+def _interior_nodes(r: OCPResult) -> np.ndarray:
+    """Nodes away from switching: both neighbouring intervals (and theirs) on one bound."""
+    beta = r.problem.beta
+    on = np.abs(r.u) >= beta * (1 - 1e-6)
+    sign = np.sign(r.u)
+    good = np.zeros(r.N + 1, dtype=bool)
+    for k in range(2, r.N - 1):
+        window = slice(k - 2, k + 2)  # intervals k-2 .. k+1
+        good[k] = bool(np.all(on[window]) and np.all(sign[window] == sign[k]))
+    return good
+
+
+@pytest.fixture(scope="module")
+def table1():
+    from acrobot_ocp.problem import load_suite
+    from acrobot_ocp.simulate import simulate
+
+    out = []
+    for problem in load_suite("table1.toml"):
+        traj = simulate(problem, balance=False)
+        out.append((problem, traj, solve_min_time(problem, traj, N=100)))
+    return out
+
+
+def test_table1_converges_faster_than_feedback(table1) -> None:
+    for problem, traj, r in table1:
+        assert r.success, f"{problem.name}: {r.message}"
+        assert r.tf <= traj.tf, problem.name
+        assert r.stats["tf_max"] == traj.tf
+        assert abs(problem.S(r.z_nodes[-1])) < 1e-8
+        assert r.stats["max_defect"] < 1e-8
+        assert np.allclose(r.z_nodes[0], problem.z0, atol=1e-12)
+        assert np.all(np.abs(r.u) <= problem.beta * (1 + 1e-9))
+        assert np.allclose(r.t_nodes, np.linspace(0, r.tf, r.N + 1))
+        assert r.strategy in ("direct", "regularised-homotopy", "tf-continuation",
+                              "grid-continuation")  # fmt: skip
+
+
+def test_table1_bang_bang(table1) -> None:
+    for problem, _, r in table1:
+        assert r.bang_fraction >= 0.95, (problem.name, r.bang_fraction)
+        assert r.switch_count >= 1
+
+
+def test_table1_costates(table1) -> None:
+    for problem, _, r in table1:
+        grad = problem.model.grad_S(r.z_nodes[-1])
+        lam = r.lam_nodes[-1]
+        cosine = lam @ grad / (np.linalg.norm(lam) * np.linalg.norm(grad))
+        assert cosine > 1 - 1e-6, (problem.name, cosine)
+        # lam(tf) = nu grad S with the terminal multiplier.
+        assert np.allclose(lam, r.nu[0] * grad, rtol=1e-9, atol=1e-9)
+        H = r.hamiltonian()
+        good = _interior_nodes(r)
+        assert good.sum() >= 0.6 * r.N
+        assert np.max(np.abs(H[good] + 1.0)) < 1e-2, (problem.name, H[good].min(), H[good].max())
+        # u = -beta sign(lam4) on the saturated intervals (node k = left end of interval k).
+        k = np.flatnonzero(good[:-1])
+        assert np.all(np.sign(r.u[k]) == -np.sign(r.lam_nodes[k, 3])), problem.name
+
+
+def test_result_dict_and_plot(table1) -> None:
+    import json
+
+    _, traj, r = table1[2]
+    data = json.loads(json.dumps(r.to_dict()))
+    assert data["tf"] == r.tf and data["strategy"] == r.strategy
+    assert len(data["lam_nodes"]) == r.N + 1
+    fig = r.plot(reference=traj)
+    assert len(fig.axes) >= 5
+
+
+# ------------------------------------------------------------------------------ bad problems
+def test_nan_initial_state_is_rejected() -> None:
+    from acrobot_ocp.dynamics import make_acrobot
+
+    with pytest.raises(ValueError, match="non-finite"):
+        Problem(make_acrobot(), np.array([np.pi, 0.0, np.nan, 0.0]), beta=4.0)
+
+
+def test_horizon_too_short_is_a_clear_failure(table1) -> None:
+    problem, traj, _ = table1[2]
+    r = solve_min_time(problem, traj, N=100, tf_max=0.5 * traj.tf, max_iter=100)
+    assert not r.success
+    assert r.strategy == "best-iterate"
+    assert "did not converge" in r.message
+    assert r.tf <= 0.5 * traj.tf * (1 + 1e-12)
+    assert r.iterations <= 100 * len(r.stats["attempts"])
+
+
+def test_beta_too_small_is_a_clear_failure(table1) -> None:
+    problem, traj, _ = table1[0]
+    weak = problem.replace(beta=0.4)
+    r = solve_min_time(weak, traj, N=100, max_iter=100)
+    assert not r.success and r.strategy == "best-iterate"
+    assert r.status != "Solve_Succeeded" or r.stats["max_defect"] > 1e-9
+
+
+def test_invalid_arguments() -> None:
+    problem = Problem(DoubleIntegrator(), np.array([1.0, 0.0]), beta=1.0)
+    with pytest.raises(ValueError, match="tf_max"):
+        solve_min_time(problem, None, N=20)
+    with pytest.raises(ValueError, match="N must"):
+        solve_min_time(problem, None, N=1, tf_max=3.0)
+    with pytest.raises(ValueError, match="method"):
+        solve_min_time(problem, None, N=20, tf_max=3.0, method="rk4")
+    with pytest.raises(ValueError, match="strategies"):
+        solve_min_time(problem, None, N=20, tf_max=3.0, strategies=("newton",))
+
+
+@pytest.mark.heavy
+def test_random20_all_converge() -> None:
+    from acrobot_ocp.problem import load_suite
+    from acrobot_ocp.simulate import simulate
+
+    problems = load_suite("random20.toml")
+    assert len(problems) == 20
+    for problem in problems:
+        traj = simulate(problem, balance=False)
+        r = solve_min_time(problem, traj, N=100)
+        assert r.success, f"{problem.name}: {r.message}"
+        assert r.tf <= traj.tf
+        assert abs(problem.S(r.z_nodes[-1])) < 1e-8 and r.stats["max_defect"] < 1e-8
+        assert r.bang_fraction >= 0.95, (problem.name, r.bang_fraction)
