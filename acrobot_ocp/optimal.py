@@ -55,8 +55,8 @@ __all__ = [
 
 #: Default step-size bound of the accurate integration, s (tf moves < 1e-10 when halved).
 H_FINE = 0.005
-#: Step-size bound of the search phase (multi-start candidates), s.
-H_COARSE = 0.02
+#: Step-size bound of the search phase (multi-start candidates), s; tf to ~1e-7 there.
+H_COARSE = 0.03
 #: Default number of stages of the extrapolation (order 2 * stages).
 STAGES = 6
 
@@ -399,8 +399,8 @@ def solve_switching_times(
     h_search: float = H_COARSE,
     stages: int = STAGES,
     tol: float = 1e-12,
-    search_tol: float = 1e-9,
-    max_iter: int = 300,
+    search_tol: float = 1e-8,
+    max_iter: int = 200,
     trust: float = 0.5,
     collapse_tol: float = 1e-7,
     max_rounds: int = 12,
@@ -1225,6 +1225,7 @@ def refine(
     check_doubling: bool = True,
     verify_pmp: bool = True,
     neighbours: bool = True,
+    max_rounds: int = 3,
 ) -> OptimalResult:
     """The true time-optimal solution: structure -> switching times -> indirect -> checks.
 
@@ -1258,6 +1259,9 @@ def refine(
         Run :func:`acrobot_ocp.pmp.verify` on the result.
     neighbours : bool
         Try the structures with one or two arcs more or fewer.
+    max_rounds : int
+        Rounds of the structure search: each explores the neighbours (and perturbations) of
+        the best optimum so far; it stops when the best structure was explored already.
 
     Returns
     -------
@@ -1372,16 +1376,21 @@ def refine(
     def best_entry() -> dict[str, Any] | None:
         return min(optima.values(), key=lambda e: e["tf"]) if optima else None
 
-    best = best_entry()
-    if best is not None:
-        rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(seed)
+    explored: set[str] = set()
+    for _round in range(max_rounds):
+        # Greedy descent over structures: explore around the best optimum until none improves.
+        best = best_entry()
+        if best is None or best["signature"] in explored:
+            break
+        explored.add(best["signature"])
         base_u, base_d = best["arc_controls"], best["durations"]
         if neighbours:
             for label, u, d in _neighbours(base_u, base_d):
-                run(label, u, d)
+                run(f"{label} of {best['signature']}", u, d)
         for j in range(n_starts):
             pert = np.asarray(base_d) * (1.0 + 0.2 * rng.standard_normal(len(base_d)))
-            run(f"perturbed #{j}", base_u, list(np.abs(pert)))
+            run(f"perturbed #{j} of {best['signature']}", base_u, list(np.abs(pert)))
     timed("search", t0)
 
     # ---- accurate solution of the best structure, indirect polish, checks (repair on failure)
