@@ -592,7 +592,8 @@ def plot_optimal(result: Any, fig: Figure | None = None) -> Figure:
         for t in result.switch_times:
             ax.axvline(t, color="k", lw=0.6, ls=":")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="best")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7, loc="best")
     fig.suptitle(f"time-optimal solution: {result.status}, second order "
                  f"{result.second_order.get('verdict')}")  # fmt: skip
     fig.tight_layout()

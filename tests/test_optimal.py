@@ -1,0 +1,206 @@
+"""The true time-optimal solution: switching times, indirect shooting, second order, search."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from acrobot_ocp import (
+    DoubleIntegrator,
+    Problem,
+    double_integrator_optimum,
+    load_problem,
+    load_problems,
+)
+from acrobot_ocp.optimal import (
+    _neighbours,
+    costate_from_multiplier,
+    dense_trajectory,
+    refine,
+    second_order_check,
+    shoot_indirect,
+    solve_switching_times,
+)
+
+
+def _di(z0=(1.0, 0.0), beta=1.0) -> Problem:
+    return Problem(DoubleIntegrator(), np.array(z0, dtype=float), beta=beta)
+
+
+# ----------------------------------------------------------------------- double integrator
+def test_double_integrator_chain_exact():
+    result = refine(_di())
+    assert result.status == "optimal" and result.success
+    assert result.tf == pytest.approx(2.0, abs=1e-10)
+    assert result.switch_times == pytest.approx([1.0], abs=1e-10)
+    assert result.arc_controls == (-1.0, 1.0)
+    # H = -1 normalisation: lam = (1, 1 - t).
+    assert result.lam0 == pytest.approx([1.0, 1.0], abs=1e-9)
+    assert result.tf_switching_time == pytest.approx(result.tf_indirect, abs=1e-10)
+    assert result.tf_doubling_change <= 1e-10
+    assert result.second_order["verdict"] == "strict_local_minimum"
+    assert result.second_order["tangent_dim"] == 0
+    assert result.pmp is not None and result.pmp.max_residual <= 1e-8
+    assert np.max(np.abs(result.trajectory.H + 1.0)) <= 1e-8
+    json.dumps(result.to_dict(samples=True))
+    assert result.plot() is not None
+
+
+@pytest.mark.parametrize("z0, beta", [((-0.5, 1.0), 2.0), ((2.0, -1.0), 0.5)])
+def test_double_integrator_matches_closed_form(z0, beta):
+    exact = double_integrator_optimum(z0, beta)
+    result = refine(_di(z0, beta))
+    assert result.tf == pytest.approx(exact.tf, abs=1e-10)
+    assert result.switch_times == pytest.approx([exact.switch_time], abs=1e-10)
+    assert result.arc_controls == exact.arc_controls
+    assert result.lam0 == pytest.approx(exact.lam0, rel=1e-8)
+
+
+def test_switching_time_collapses_and_merges_arcs():
+    sol = solve_switching_times(_di(), [-1.0, 1.0, -1.0, 1.0], [0.5, 0.3, 0.3, 1.0])
+    assert sol.success
+    assert sol.arc_controls == (-1.0, 1.0)
+    assert sol.removed >= 2
+    assert sol.tf == pytest.approx(2.0, abs=1e-10)
+    assert sol.nu == pytest.approx([1.0, -1.0], abs=1e-8)
+
+
+def test_indirect_from_switching_time_solution():
+    problem = _di()
+    sto = solve_switching_times(problem, [-1.0, 1.0], [0.7, 1.5])
+    lam0, lamf = costate_from_multiplier(problem, sto)
+    assert lamf == pytest.approx(sto.nu, abs=1e-12)  # g(z) = z: lam(tf) = nu
+    # Start Newton away from the solution: it must come back.
+    ind = shoot_indirect(problem, sto.arc_controls, [0.9], 2.2, lam0 * 1.3, sto.nu * 0.7)
+    assert ind.success
+    assert ind.tf == pytest.approx(2.0, abs=1e-11)
+    assert ind.switch_times == pytest.approx([1.0], abs=1e-11)
+    assert ind.residual_history[0] > 1e-2 > ind.residual
+
+
+def test_second_order_detects_a_wrong_sign():
+    problem = _di()
+    sto = solve_switching_times(problem, [-1.0, 1.0], [1.0, 1.0])
+    traj = dense_trajectory(problem, sto.arc_controls, sto.durations, [-1.0, -1.0])
+    assert second_order_check(problem, sto, traj)["verdict"] == "not_extremal"
+
+
+def test_refine_is_deterministic_for_a_seed():
+    a = refine(_di((0.3, 0.4)), seed=3)
+    b = refine(_di((0.3, 0.4)), seed=3)
+    assert a.tf == b.tf
+    assert np.array_equal(a.switch_times, b.switch_times)
+    assert [o["tf"] for o in a.local_optima] == [o["tf"] for o in b.local_optima]
+
+
+def test_neighbour_structures():
+    nb = _neighbours([1.0, -1.0, 1.0], [1.0, 2.0, 1.0])
+    labels = [n[0] for n in nb]
+    assert labels == ["+1 end", "+1 start", "-1 end", "-1 start", "+2 split", "-2 merge"]
+    for _, u, d in nb:
+        assert len(u) == len(d)
+        assert sum(d) == pytest.approx(4.0)
+    assert nb[4][1] == [1.0, -1.0, 1.0, -1.0, 1.0]
+
+
+def test_invalid_input():
+    with pytest.raises(ValueError, match="one duration per arc"):
+        solve_switching_times(_di(), [1.0, -1.0], [1.0])
+    with pytest.raises(ValueError, match="n_starts"):
+        refine(_di(), n_starts=-1)
+
+
+# ---------------------------------------------------------------------------- the acrobot
+def test_acrobot_two_arc_case_switching_time_vs_indirect():
+    """Table I case 3 (two arcs): both solutions agree, and halving the steps moves tf < 1e-10."""
+    from acrobot_ocp.simulate import simulate
+    from acrobot_ocp.structure import structure_from_trajectory
+
+    problem = load_problem("table1_case3.toml")
+    fb = structure_from_trajectory(simulate(problem))
+    sto = solve_switching_times(problem, fb.arc_controls, fb.durations)
+    assert sto.success and sto.status == "converged"
+    assert sto.tf < fb.tf
+    lam0, _ = costate_from_multiplier(problem, sto)
+    ind = shoot_indirect(problem, sto.arc_controls, sto.switch_times, sto.tf, lam0, sto.nu)
+    assert ind.success
+    assert abs(ind.tf - sto.tf) <= 1e-9 * sto.tf
+    assert np.max(np.abs(ind.switch_times - sto.switch_times)) <= 1e-8
+    half = solve_switching_times(problem, sto.arc_controls, sto.durations, h_max=sto.h_max / 2)
+    assert abs(half.tf - sto.tf) <= 1e-10
+    traj = dense_trajectory(problem, sto.arc_controls, sto.durations, ind.lam0)
+    assert np.max(np.abs(traj.H + 1.0)) <= 1e-8
+    so = second_order_check(problem, sto, traj)
+    assert so["verdict"] == "strict_local_minimum" and so["min_eigenvalue"] > 0
+
+
+@pytest.fixture(scope="module")
+def table1():
+    from acrobot_ocp.ocp import solve_min_time
+    from acrobot_ocp.simulate import simulate
+
+    out = []
+    for problem in load_problems(["table1.toml"]):
+        fb = simulate(problem)
+        direct = solve_min_time(problem, guess=fb, N=100)
+        out.append((problem, fb, direct, refine(problem, direct, feedback=fb)))
+    return out
+
+
+@pytest.mark.heavy
+def test_table1_optimal_chain(table1):
+    for problem, fb, direct, res in table1:
+        name = problem.name
+        assert res.success, (name, res.message)
+        assert res.tf <= direct.tf + 1e-12, name
+        assert res.tf <= fb.tf + 1e-12, name
+        assert abs(res.tf_switching_time - res.tf_indirect) <= 1e-9 * res.tf, name
+        assert np.max(np.abs(res.sto.switch_times - res.indirect.switch_times)) <= 1e-8, name
+        assert res.tf_doubling_change <= 1e-10, name
+        assert res.pmp.max_residual <= 1e-8, (name, res.pmp.residuals)
+        H = res.trajectory.H
+        for k in range(len(res.arc_controls)):
+            assert np.max(np.abs(H[res.trajectory.arc_index == k] + 1.0)) <= 1e-8, (name, k)
+        assert res.second_order["verdict"] in (
+            "strict_local_minimum",
+            "saddle",
+            "inconclusive",
+            "not_strict_bang_bang",
+        ), name
+        assert res.local_optima and min(o["tf"] for o in res.local_optima) <= res.tf + 1e-6
+        json.dumps(res.to_dict())
+
+
+@pytest.mark.heavy
+def test_direct_tf_converges_to_the_optimum():
+    """Table I case 3: |tf_direct(N) - tf_opt| shrinks as N = 50, 100, 200, 400."""
+    from acrobot_ocp.ocp import solve_min_time
+    from acrobot_ocp.simulate import simulate
+
+    problem = load_problem("table1_case3.toml")
+    fb = simulate(problem)
+    opt = refine(problem, feedback=fb, neighbours=False, n_starts=0, verify_pmp=False)
+    gaps = []
+    for N in (50, 100, 200, 400):
+        direct = solve_min_time(problem, guess=fb, N=N)
+        assert direct.success
+        gaps.append(direct.tf - opt.tf)
+    assert all(g >= -1e-9 for g in gaps), gaps  # the direct tf is an upper bound
+    assert all(b < a for a, b in zip(gaps, gaps[1:], strict=False)), gaps
+    assert gaps[-1] < 0.25 * gaps[0], gaps
+
+
+@pytest.mark.heavy
+def test_random20_every_case_completes():
+    from acrobot_ocp.simulate import simulate
+
+    for problem in load_problems(["random20.toml"]):
+        fb = simulate(problem)
+        res = refine(problem, feedback=fb, n_starts=0, check_doubling=False, max_rounds=1)
+        assert res.status in ("optimal", "extremal", "unverified", "fallback_feedback", "failed")
+        assert res.message
+        if math.isfinite(fb.tf) and res.status != "failed":
+            assert res.tf <= fb.tf + 1e-9, (problem.name, res.message)
