@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 
@@ -189,7 +190,7 @@ def test_direct_tf_converges_to_the_optimum():
         assert direct.success
         gaps.append(direct.tf - opt.tf)
     assert all(g >= -1e-9 for g in gaps), gaps  # the direct tf is an upper bound
-    assert all(b < a for a, b in zip(gaps, gaps[1:], strict=False)), gaps
+    assert all(b < a for a, b in itertools.pairwise(gaps)), gaps
     assert gaps[-1] < 0.25 * gaps[0], gaps
 
 
