@@ -408,12 +408,83 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 0 if comparison.success else 1
 
 
+# --------------------------------------------------------------------------------------- solve
+def _add_solve(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "solve",
+        help="solve the minimum-time problem by direct multiple shooting (IPOPT)",
+        description="Simulate the energy law for the warm start and the bound tf <= "
+        "tf_feedback, then solve the minimum-time OCP to the surface S = 0 by direct "
+        "multiple shooting with IPOPT. Prints tf, status, iterations, time, the switch count "
+        "and the gap to the feedback time; writes the figure to DIR and optionally JSON.",
+    )
+    p.add_argument("problem", help="problem TOML (path or a name in problems/)")
+    p.add_argument("--N", type=int, default=None, help="control intervals (default 100)")
+    p.add_argument("--json", metavar="FILE", help="write the result as JSON")
+    p.add_argument("--out", metavar="DIR", default=".", help="figure folder (default: .)")
+    p.add_argument("--no-figure", action="store_true", help="do not write the figure")
+
+
+def _cmd_solve(args: argparse.Namespace) -> int:
+    from .ocp import solve_min_time
+    from .problem import load_problem
+    from .simulate import simulate
+
+    problem = load_problem(args.problem)
+    traj = simulate(problem, balance=False)
+    if not traj.success:
+        print(f"{problem.name}: the feedback law did not reach the surface ({traj.message})")
+        return 1
+    result = solve_min_time(problem, traj, N=args.N)
+    gap = 100.0 * (traj.tf - result.tf) / traj.tf
+    print(
+        f"{problem.name}: z0 = {np.array2string(problem.z0, precision=6)}, beta = "
+        f"{problem.beta:g}, eps = {problem.eps:g}, N = {result.N}"
+    )
+    print(f"status: {result.status} (success: {result.success}, strategy: {result.strategy})")
+    print(f"tf = {result.tf:.10g} s (feedback {traj.tf:.10g} s, gap {gap:.3f} %)")
+    print(f"iterations: {result.iterations}, time: {result.solve_time:.3f} s")
+    print(f"switches: {result.switch_count}, on a bound: {100 * result.bang_fraction:.1f} %")
+    print(
+        f"max defect {result.stats['max_defect']:.2e}, |S(z_N)| "
+        f"{result.stats['terminal_residual']:.2e}"
+    )
+    if not result.success:
+        print(f"message: {result.message}")
+    if args.json:
+        _write_json(
+            args.json,
+            {
+                "problem": problem.to_dict(),
+                "feedback": {"tf": traj.tf, "switch_times": traj.switch_times},
+                "direct": result.to_dict(),
+                "gap_percent": gap,
+            },
+        )
+        print(f"json: {args.json}")
+    if not args.no_figure:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        path = out / f"{problem.name}_direct.png"
+        fig = result.plot(reference=traj)
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        print(f"figure: {path}")
+    return 0 if result.success else 1
+
+
 _VERBS: list[
     tuple[str, Callable[[argparse._SubParsersAction], None], Callable[[argparse.Namespace], int]]
 ] = [
     ("model", _add_model, _cmd_model),
     ("compare", _add_compare, _cmd_compare),
     ("simulate", _add_simulate, _cmd_simulate),
+    ("solve", _add_solve, _cmd_solve),
     ("sweep", _add_sweep, _cmd_sweep),
     ("verify", _add_verify, _cmd_verify),
     ("table1", _add_table1, _cmd_table1),

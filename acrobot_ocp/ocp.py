@@ -730,7 +730,7 @@ def solve_min_time(
         # is lowered by the factor (1 - step) per stage, each stage warm-started with the
         # previous primal-dual point).
         prev: _Attempt | None = None
-        floor = g_N.tf
+        floor = min(g_N.tf, tf_max)
         for _ in range(stages):
             floor *= 1.0 - step
             a = run(N, g_N, 0.0, strategy, prev=prev, floor=floor)

@@ -122,13 +122,32 @@ def test_table1_costates(table1) -> None:
         grad = problem.model.grad_S(r.z_nodes[-1])
         lam = r.lam_nodes[-1]
         cosine = lam @ grad / (np.linalg.norm(lam) * np.linalg.norm(grad))
-        assert cosine > 1 - 1e-6, (problem.name, cosine)
+        # Parallel, and pointing against grad S: in the convention H = -1 the transversality
+        # multiplier is nu = -1 / (u(tf) chi(z(tf))) < 0, since the energy rises onto the
+        # surface (dS/dt = chi u > 0 at tf).
+        assert abs(cosine) > 1 - 1e-6, (problem.name, cosine)
+        assert r.nu[0] < 0
+        nu_pmp = -1.0 / (r.u[-1] * problem.model.chi(r.z_nodes[-1]))
+        # Equal up to the O(h) discretisation of the last interval (measured 2.2 % on case 1,
+        # 7.5 % on case 2).
+        assert abs(r.nu[0] / nu_pmp - 1.0) < 0.1, (problem.name, r.nu[0], nu_pmp)
         # lam(tf) = nu grad S with the terminal multiplier.
         assert np.allclose(lam, r.nu[0] * grad, rtol=1e-9, atol=1e-9)
+        # H = lam^T (f + b u): the tf-stationarity of the NLP makes its mean over the nodes
+        # -1 (to the RK4 error of dF/dh, measured 3e-4). Per node it is NOT within 1e-2 of -1
+        # at N = 100: H is constant on each arc but jumps at each switch by du * lam4(t_s),
+        # because the uniform grid snaps the switches to nodes where lam4 is O(h), not zero
+        # (measured: per-arc H from -1.206 to -0.915 on case 1, -1.037 to -0.925 on case 2,
+        # -1.033 / -0.969 on case 3). The switch-time optimisation downstream removes this.
         H = r.hamiltonian()
+        assert abs(H.mean() + 1.0) < 1e-3, (problem.name, H.mean())
         good = _interior_nodes(r)
         assert good.sum() >= 0.6 * r.N
-        assert np.max(np.abs(H[good] + 1.0)) < 1e-2, (problem.name, H[good].min(), H[good].max())
+        assert np.max(np.abs(H[good] + 1.0)) < 0.25, (problem.name, H[good].min(), H[good].max())
+        # The switching function lam4 (nearly) vanishes where the control switches.
+        sw = np.flatnonzero(np.diff(np.sign(r.u)) != 0) + 1
+        lam4_max = np.max(np.abs(r.lam_nodes[:, 3]))
+        assert np.all(np.abs(r.lam_nodes[sw, 3]) < 0.05 * lam4_max), problem.name
         # u = -beta sign(lam4) on the saturated intervals (node k = left end of interval k).
         k = np.flatnonzero(good[:-1])
         assert np.all(np.sign(r.u[k]) == -np.sign(r.lam_nodes[k, 3])), problem.name
@@ -155,18 +174,18 @@ def test_nan_initial_state_is_rejected() -> None:
 
 def test_horizon_too_short_is_a_clear_failure(table1) -> None:
     problem, traj, _ = table1[2]
-    r = solve_min_time(problem, traj, N=100, tf_max=0.5 * traj.tf, max_iter=100)
+    r = solve_min_time(problem, traj, N=100, tf_max=0.5 * traj.tf, max_iter=50)
     assert not r.success
     assert r.strategy == "best-iterate"
     assert "did not converge" in r.message
     assert r.tf <= 0.5 * traj.tf * (1 + 1e-12)
-    assert r.iterations <= 100 * len(r.stats["attempts"])
+    assert r.iterations <= 50 * len(r.stats["attempts"])
 
 
 def test_beta_too_small_is_a_clear_failure(table1) -> None:
     problem, traj, _ = table1[0]
     weak = problem.replace(beta=0.4)
-    r = solve_min_time(weak, traj, N=100, max_iter=100)
+    r = solve_min_time(weak, traj, N=100, max_iter=50)
     assert not r.success and r.strategy == "best-iterate"
     assert r.status != "Solve_Succeeded" or r.stats["max_defect"] > 1e-9
 

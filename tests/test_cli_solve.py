@@ -1,0 +1,40 @@
+"""``acrobot-ocp solve``: prints the numbers, writes JSON and the figure, rejects bad input."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from acrobot_ocp.cli import main
+
+
+def test_solve_writes_json_and_figure(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    out_json = tmp_path / "case3.json"
+    code = main(
+        ["solve", "table1_case3.toml", "--N", "50", "--json", str(out_json), "--out", str(tmp_path)]
+    )
+    text = capsys.readouterr().out
+    assert code == 0, text
+    for word in ("tf =", "status: Solve_Succeeded", "iterations:", "switches:", "gap"):
+        assert word in text
+    data = json.loads(out_json.read_text())
+    assert set(data) >= {"problem", "feedback", "direct", "gap_percent"}
+    direct = data["direct"]
+    assert direct["success"] is True and direct["N"] == 50
+    assert len(direct["u"]) == 50 and len(direct["z_nodes"]) == 51
+    # The direct time is at most the feedback time and the gap is reported in percent.
+    assert direct["tf"] <= data["feedback"]["tf"]
+    gap = 100 * (data["feedback"]["tf"] - direct["tf"]) / data["feedback"]["tf"]
+    assert abs(data["gap_percent"] - gap) < 1e-9
+    assert (tmp_path / "table1_case3_direct.png").stat().st_size > 10_000
+
+
+def test_solve_bad_file_is_one_line_error(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text('z0 = ["pi", 0.0, "nan", 0.0]\nbeta = 4.0\n')
+    assert main(["solve", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("acrobot-ocp solve: error:") and "\n" not in err
+    assert main(["solve", str(tmp_path / "missing.toml")]) == 2
