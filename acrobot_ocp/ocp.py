@@ -4,10 +4,11 @@ The question: the least time ``tf`` in which ``zdot = f(z) + b u``, ``|u| <= bet
 ``z(0) = z0`` onto the terminal set ``g(z(tf)) = 0`` (the energy surface ``S = 0`` for the
 acrobot, the origin for the double integrator). :func:`solve_min_time` transcribes it on a
 time-scaled horizon with piecewise-constant control, warm-starts every node from a feasible
-trajectory (by default the feedback trajectory of the energy law), falls back to grid
-continuation and a regularised homotopy when IPOPT fails, and turns the multipliers of the
-continuity constraints into costate estimates in the convention of the design
-(``H = lam^T (f + b u) = -1``, ``u = -beta sign(lam4)``, ``lam(tf) = nu grad S``).
+trajectory (by default the feedback trajectory of the energy law), reaches the bang-bang
+optimum through a regularised homotopy whose last stage holds the switching structure (with
+the plain solve, a horizon continuation and a grid continuation as fallbacks), and turns the
+multipliers of the continuity constraints into costate estimates in the convention of the
+design (``H = lam^T (f + b u) = -1``, ``u = -beta sign(lam4)``, ``lam(tf) = nu grad S``).
 
 The NLP is built once per (model, N, method, options) as a symbolic SX graph with an exact
 Hessian and cached; ``z0``, ``beta``, ``eps`` and the scalings are NLP parameters and ``tf_max``
@@ -78,8 +79,10 @@ _FEAS_TOL = 1e-9
 _MAX_WALL = 60.0
 #: The strategies tried in turn until one converges (see :func:`solve_min_time`).
 _CHAIN = ("regularised-homotopy", "direct", "tf-continuation", "grid-continuation")
-#: Weights of the regularised homotopy, the last one the problem proper.
-_RHOS = (1.0, 1e-1, 1e-2, 1e-3, 0.0)
+#: Weights of the regularised homotopy (the problem proper, rho = 0, follows with the
+#: switching structure held), and the weights tried for its first, cold stage.
+_RHOS = (1.0, 1e-1, 1e-2, 1e-3)
+_RHO_START = (1e-1, 1.0)
 
 
 # ------------------------------------------------------------------------------------- result
@@ -123,8 +126,9 @@ class OCPResult:
         ``tf_max``, ``tf_guess``, ``max_defect``, ``terminal_residual``, ``attempts`` (one
         entry per IPOPT call: strategy, N, status, iterations, time, tf).
     strategy : str
-        What produced the result: ``"direct"``, ``"grid-continuation"``,
-        ``"regularised-homotopy"`` or ``"best-iterate"`` (nothing converged).
+        What produced the result: ``"regularised-homotopy"``, ``"direct"``,
+        ``"tf-continuation"``, ``"grid-continuation"`` or ``"best-iterate"`` (nothing
+        converged).
     """
 
     problem: Problem
@@ -611,7 +615,9 @@ def solve_min_time(
     max_iter : int
         IPOPT iteration cap per attempt (default 400).
     fallback : bool
-        Run the fallback chain when the direct solve fails (default True).
+        Run the strategies after the first when it fails (default True).
+    strategies : tuple of str
+        Order of the strategies (default: all four, in the order of the Notes).
     feas_tol : float
         Acceptance tolerance on the unscaled continuity defects and ``|g(z_N)|``.
 
@@ -637,10 +643,21 @@ def solve_min_time(
         0 < tf \\le tf_{max},
 
     with ``F_h`` one RK4 (or CVODES) step of ``zdot = f(z) + b u``. Variables are scaled
-    (``tf = T_ref s``, ``z = D zs``, ``u = beta v``). Fallbacks: (1) grid continuation
-    ``N/4 -> N/2 -> N``, each level warm-started by interpolating the previous one; (2) the
-    regularised problem ``tf / T_ref + rho mean(v^2)`` for ``rho = 1e-1, 1e-2, 1e-3``, each
-    seeding the next, then ``rho = 0``. Costates: ``lam_{k+1} = T_ref lam_g[k] / D`` (the
+    (``tf = T_ref s``, ``z = D zs``, ``u = beta v``; ``T_ref`` the warm start's time, ``D`` its
+    largest state magnitudes). Strategies, tried in turn until one converges (``strategies``):
+
+    1. ``"regularised-homotopy"``: ``tf / T_ref + rho mean(v^2)`` from the warm start with
+       ``rho = 0.1`` (or ``1``), then ``rho = 1e-2, 1e-3``, each stage warm-started with the
+       previous primal-dual point; then ``rho = 0`` with the switching structure held
+       (saturated intervals fixed on their bound, tf and the intervals around switches
+       free), freeing any held interval whose bound multiplier has the wrong sign, and a
+       final polish of the full problem from that primal-dual point;
+    2. ``"direct"``: the plain problem from the warm start;
+    3. ``"tf-continuation"``: a floor ``tf >= tf_floor`` lowered by 3 % per stage;
+    4. ``"grid-continuation"``: ``N/4 -> N/2 -> N``, each level interpolated into the next.
+
+    Every stage keeps ``tf <= tf_max``, so no strategy returns a slower answer than the
+    warm start. Costates: ``lam_{k+1} = T_ref lam_g[k] / D`` (the
     continuity multiplier of interval ``k`` is the costate at its right node),
     ``lam_0 = -`` the multiplier of ``z_0 = z0``, ``nu = T_ref lam_g[terminal]``.
     """
@@ -753,11 +770,21 @@ def solve_min_time(
         # J = tf / T_ref + rho mean(v^2) is smooth and strictly convex in the controls and
         # converges from the feedback warm start; each stage seeds the next with its
         # primal-dual point, down to rho = 0.
+        # First stage from the feedback warm start: rho = 0.1, and if IPOPT fails there
+        # (measured on 3 of 23 suite cases) the more strongly regularised rho = 1.
         prev: _Attempt | None = None
-        for rho in _RHOS[:-1]:
+        for rho in _RHO_START:
+            a = run(N, g_N, rho, "regularised-homotopy")
+            attempts.append(a)
+            if a.ipopt_ok and a.feasible:
+                prev = a
+                break
+        if prev is None:
+            return None
+        for rho in [r for r in _RHOS if r < rho]:
             a = run(N, g_N, rho, "regularised-homotopy", prev=prev)
             attempts.append(a)
-            if not (a.ipopt_ok and a.feasible) and prev is not None:
+            if not (a.ipopt_ok and a.feasible):
                 # The primal-dual warm start can be too close to the bounds for a stage
                 # that moves far: retry from the previous stage's states and controls only.
                 a = run(N, _Guess(prev.tf, prev.z, prev.u), rho, "regularised-homotopy")

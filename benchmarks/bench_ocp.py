@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
 from typing import Any
 
@@ -114,6 +115,12 @@ def main(quick: bool = False) -> str:
         ratios.append(book["time"] / ours)
         ok_ours += r.success
         ok_book += book["success"]
+        print(
+            f"{problem.name}: ours {r.success} {r.iterations} it {ours:.2f} s tf {r.tf:.6f}; "
+            f"textbook {book['status']} {book['iterations']} it {book['time']:.2f} s",
+            file=sys.stderr,
+            flush=True,
+        )
         rows.append(
             [
                 problem.name,
