@@ -377,7 +377,10 @@ def test_missed_double_zero_inside_one_step_is_found():
 def test_sliding_is_reported(problem, monkeypatch):
     """Sliding cannot happen below the upright energy (see test_feedback); if the new control
     pushed s back at a switch, the simulator stops with reason "sliding" instead of looping."""
-    import acrobot_ocp.simulate as sim
+    import importlib
+
+    # The package re-exports the function simulate(), which shadows the module attribute.
+    sim = importlib.import_module("acrobot_ocp.simulate")
 
     real = sim.switching_rate
     tr_ok = simulate(problem)
