@@ -257,6 +257,8 @@ def _ipopt_options(tol: float, max_iter: int) -> tuple:
         ("print_level", 0),
         ("sb", "yes"),
         ("hessian_approximation", "limited-memory"),
+        # With at most a few tens of durations, a long memory is a nearly exact Hessian.
+        ("limited_memory_max_history", 20),
         # Durations are all seconds of similar size: no automatic gradient scaling.
         ("nlp_scaling_method", "none"),
     )
@@ -492,6 +494,11 @@ def solve_switching_times(
         d_sol = np.array(sol["x"]).reshape(-1)
         nu = np.array(sol["lam_g"]).reshape(-1)
         tf = float(np.sum(d_sol))
+        if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+            break  # infeasible or out of iterations: another round would not help
+        if iterations >= 3 * max_iter:
+            notes.append(f"iteration budget {3 * max_iter} spent")
+            break
         new_u, new_d, r = _clean_structure(controls, d_sol, collapse_tol * max(tf, 1.0))
         if r:
             removed += r
@@ -1298,8 +1305,11 @@ def refine(
     if feedback is not None:
         try:
             fb_struct = structure_from_trajectory(feedback, problem)
-            if fb_struct.n_arcs and math.isfinite(fb_struct.tf):
-                tf_fb = fb_struct.tf
+            # Only a trajectory that reached the surface bounds the optimum (tf is nan else);
+            # its arcs are a start of the search either way.
+            tf_given = float(getattr(feedback, "tf", fb_struct.tf))
+            tf_fb = tf_given if math.isfinite(tf_given) else math.nan
+            if fb_struct.n_arcs and fb_struct.tf > 0.0:
                 starts.append(("feedback", list(fb_struct.arc_controls), list(fb_struct.durations)))
         except ValueError as exc:
             notes.append(f"feedback arcs unusable: {exc}")
@@ -1415,6 +1425,24 @@ def refine(
             problem, sto.arc_controls, sto.switch_times, sto.tf, lam0_guess, sto.nu,
             h_max=h_max, steps=sto.steps,
         )  # fmt: skip
+        if not ind.success and direct is not None and structure is not None:
+            # Second initialisation: the direct solution's multiplier costates (same
+            # structure only), with nu from its terminal multiplier.
+            lam_d = np.asarray(getattr(direct, "lam_nodes", np.zeros((0, 0))), dtype=float)
+            nu_d = np.asarray(getattr(direct, "nu", sto.nu), dtype=float).reshape(-1)
+            if (
+                structure.arc_controls == sto.arc_controls
+                and lam_d.size
+                and nu_d.size == sto.nu.size
+            ):
+                retry = shoot_indirect(
+                    problem, sto.arc_controls, sto.switch_times, sto.tf, lam_d[0], nu_d,
+                    h_max=h_max, steps=sto.steps,
+                )  # fmt: skip
+                notes.append(f"indirect from the switching-time costate failed ({ind.status}); "
+                             f"from the direct costates: {retry.status}")  # fmt: skip
+                if retry.success:
+                    ind = retry
         timed("indirect", t0)
         t0 = time.perf_counter()
         lam0 = ind.lam0 if ind.success else lam0_guess

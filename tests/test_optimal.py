@@ -200,7 +200,9 @@ def test_random20_every_case_completes():
 
     for problem in load_problems(["random20.toml"]):
         fb = simulate(problem)
-        res = refine(problem, feedback=fb, n_starts=0, check_doubling=False, max_rounds=1)
+        # The feedback structure only (no direct solve, no neighbours): what is tested here is
+        # that every case ends with a status and never worse than the feedback law.
+        res = refine(problem, feedback=fb, n_starts=0, neighbours=False, check_doubling=False)
         assert res.status in ("optimal", "extremal", "unverified", "fallback_feedback", "failed")
         assert res.message
         if math.isfinite(fb.tf) and res.status != "failed":
