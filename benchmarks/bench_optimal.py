@@ -131,6 +131,7 @@ def main(quick: bool = False) -> str:
                 "local optima",
                 "status",
             ],
+            floatfmt=".10g",
         ),
         "",
     ]
