@@ -494,8 +494,13 @@ def solve_switching_times(
         d_sol = np.array(sol["x"]).reshape(-1)
         nu = np.array(sol["lam_g"]).reshape(-1)
         tf = float(np.sum(d_sol))
+        slack = 1e-6 * np.maximum(radius, 1e-9)
+        on_box = ((d_sol >= ub - slack) | ((lb > 0.0) & (d_sol <= lb + slack))).any()
         if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
-            break  # infeasible or out of iterations: another round would not help
+            if on_box and iterations < 3 * max_iter:
+                ds = list(d_sol)  # infeasible inside the box: move the box towards feasibility
+                continue
+            break  # infeasible or out of iterations away from the box: no round would help
         if iterations >= 3 * max_iter:
             notes.append(f"iteration budget {3 * max_iter} spent")
             break
@@ -511,8 +516,6 @@ def solve_switching_times(
             removed += len(controls) - len(cut[0])
             controls, ds = cut
             continue
-        slack = 1e-6 * np.maximum(radius, 1e-9)
-        on_box = ((d_sol >= ub - slack) | ((lb > 0.0) & (d_sol <= lb + slack))).any()
         if on_box:
             ds = list(d_sol)  # the box held the solution back: move it
             continue
