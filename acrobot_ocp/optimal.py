@@ -46,6 +46,7 @@ __all__ = [
     "OptimalResult",
     "OptimalTrajectory",
     "SwitchingTimeSolution",
+    "costate_from_multiplier",
     "dense_trajectory",
     "refine",
     "second_order_check",
