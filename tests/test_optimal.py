@@ -177,7 +177,11 @@ def test_table1_optimal_chain(table1):
 
 @pytest.mark.heavy
 def test_direct_tf_converges_to_the_optimum():
-    """Table I case 3: |tf_direct(N) - tf_opt| shrinks as N = 50, 100, 200, 400."""
+    """Table I case 3: tf_direct(N) - tf_opt shrinks as N = 50, 100, 200, 400.
+
+    Measured: 5.0e-4, 1.0e-4, 9.03e-5, 8.99e-5 s -- the direct tf is always above the optimum
+    but levels off ~9e-5 s above it (a bias of the direct discretisation, not an O(1/N) tail).
+    """
     from acrobot_ocp.ocp import solve_min_time
     from acrobot_ocp.simulate import simulate
 
