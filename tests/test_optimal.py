@@ -179,8 +179,10 @@ def test_table1_optimal_chain(table1):
 def test_direct_tf_converges_to_the_optimum():
     """Table I case 3: tf_direct(N) - tf_opt shrinks as N = 50, 100, 200, 400.
 
-    Measured: 5.0e-4, 1.0e-4, 9.03e-5, 8.99e-5 s -- the direct tf is always above the optimum
-    but levels off ~9e-5 s above it (a bias of the direct discretisation, not an O(1/N) tail).
+    Measured: 5.0e-4, 1.0e-4, 9.03e-5, 8.99e-5 s. The direct solutions are fully saturated
+    with the switch on a grid node, at the fraction j/N of tf: 104/200 = 208/400 = 0.52 against
+    the optimal t_1/tf = 0.518797, so N = 200 and 400 misplace the switch alike and their gaps
+    (the square of the misplacement) agree; N = 800 (415/800) would drop it again.
     """
     from acrobot_ocp.ocp import solve_min_time
     from acrobot_ocp.simulate import simulate
@@ -194,7 +196,7 @@ def test_direct_tf_converges_to_the_optimum():
         assert direct.success
         gaps.append(direct.tf - opt.tf)
     assert all(g >= -1e-9 for g in gaps), gaps  # the direct tf is an upper bound
-    assert all(b < a for a, b in itertools.pairwise(gaps)), gaps
+    assert all(b <= a + 1e-6 for a, b in itertools.pairwise(gaps)), gaps
     assert gaps[-1] < 0.25 * gaps[0], gaps
 
 
