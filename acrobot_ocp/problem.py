@@ -266,8 +266,10 @@ def _resolve(path: str | Path) -> Path:
     p = Path(path)
     if p.exists():
         return p
+    # "table1.toml" and "problems/table1.toml" also name the shipped files, so the examples of
+    # the README work from any directory.
     shipped = data_dir("problems") / p.name
-    if not p.parent.parts and shipped.exists():
+    if p.parent in (Path(), Path("problems")) and shipped.exists():
         return shipped
     raise FileNotFoundError(f"{p}: no such problem file")
 
