@@ -10,8 +10,9 @@ Two measurements, both through :func:`acrobot_ocp.sweep.run_sweep` exactly as a 
 2. the wall time of a 400-point feedback-vs-optimal map (20 x 20 grid of ``(z1, z3)`` around
    the hanging position, ``processes`` back end, all cores).
 
-Run ``python benchmarks/bench_sweep.py`` (several minutes: the 400-point map dominates) or
-``--quick`` (far fewer points, about a minute).
+Run ``python benchmarks/bench_sweep.py`` (hours on two cores: the 400-point map dominates, at
+seconds to a minute per point for the whole chain) or ``--quick`` (4 map points, a few
+minutes).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import os
+import resource
 import statistics
 import sys
 import tempfile
@@ -46,17 +48,30 @@ def _grid_spec(name: str, evaluate: str, n1: int, n3: int) -> dict:
     }
 
 
-def _time_sweep(table: dict, backend: str, workers: int) -> tuple[float, int, int]:
-    """Wall time of one complete sweep into a fresh folder; (seconds, points, failed points)."""
+def _cpu() -> float:
+    """CPU seconds of this process and of its reaped children (pool workers, Dask workers)."""
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def _time_sweep(table: dict, backend: str, workers: int) -> tuple[float, float, int, int]:
+    """One complete sweep into a fresh folder: (wall s, CPU s, points, failed points).
+
+    The CPU time counts the workers too (they are reaped when the pool or cluster closes), so
+    it does not depend on how busy the machine is, unlike the wall time.
+    """
     spec = sweep_spec_from_dict(table)
     with tempfile.TemporaryDirectory() as tmp:
+        cpu0 = _cpu()
         start = time.perf_counter()
         res = run_sweep(spec, tmp, backend=backend, workers=workers, progress=False)
         elapsed = time.perf_counter() - start
+        cpu = _cpu() - cpu0
     if res.status != "complete":
         raise RuntimeError(f"{backend}: {res.message}")
     failed = sum(1 for r in res.records if r.get("status") in ("error",))
-    return elapsed, len(res.records), failed
+    return elapsed, cpu, len(res.records), failed
 
 
 def _throughput_rows(work: dict[str, dict], repeat: dict[str, int], workers: int) -> list[list]:
@@ -69,20 +84,21 @@ def _throughput_rows(work: dict[str, dict], repeat: dict[str, int], workers: int
     backends = ["serial", "processes"]
     if importlib.util.find_spec("distributed") is not None:
         backends.append("dask")
-    times: dict[tuple[str, str], tuple[float, int, int]] = {}
+    times: dict[tuple[str, str], tuple[float, float, int, int]] = {}
     for backend in backends:
         for label, table in work.items():
             w = 1 if backend == "serial" else workers
             runs = [_time_sweep(table, backend, w) for _ in range(repeat[label])]
             t = statistics.median(r[0] for r in runs)
-            times[label, backend] = (t, runs[0][1], runs[0][2])
+            cpu = statistics.median(r[1] for r in runs)
+            times[label, backend] = (t, cpu, runs[0][2], runs[0][3])
     rows = []
     for label in work:
         base = times[label, "serial"][0]
         for backend in backends:
-            t, n, failed = times[label, backend]
+            t, cpu, n, failed = times[label, backend]
             w = 1 if backend == "serial" else workers
-            rows.append([label, backend, n, w, t, 60.0 * n / t, base / t, failed])
+            rows.append([label, backend, n, w, t, 60.0 * n / t, base / t, cpu / n, failed])
     return rows
 
 
@@ -95,21 +111,36 @@ def main(quick: bool = False) -> str:
         Far fewer points and one repeat (smoke test; numbers are rougher).
     """
     workers = os.cpu_count() or 1
+    load0 = os.getloadavg()[0]
     repeat = 1 if quick else 3
     n_fb = (3, 4) if quick else (6, 8)  # 12 or 48 points
-    n_cmp = (2, 2) if quick else (3, 4)  # 4 or 12 points
+    # The whole chain costs seconds to a minute per point: few points, one repeat.
+    n_cmp = (1, 2) if quick else (2, 3)  # 2 or 6 points
     work = {"feedback": _grid_spec("fb", "feedback", *n_fb)}
-    reps = {"feedback": repeat, "compare": 1 if quick else 2}
-    have_compare = importlib.util.find_spec("acrobot_ocp.compare") is not None
+    reps = {"feedback": repeat, "compare": 1}
+    try:  # the whole chain must import (a module that exists but fails to import counts out)
+        from acrobot_ocp.compare import compare_case  # noqa: F401
+
+        have_compare = True
+    except ImportError:
+        have_compare = False
     if have_compare:
         work["compare"] = _grid_spec("cmp", "compare", *n_cmp)
         # The map first, in a process with no Dask threads yet (as a fresh CLI run would).
-        n = 4 if quick else 20
-        elapsed, points, failed = _time_sweep(
+        n = 2 if quick else 20
+        elapsed, cpu, points, failed = _time_sweep(
             _grid_spec("map400", "compare", n, n), "processes", workers
         )
         map_rows = [
-            [f"{n} x {n} (z1, z3) map", points, workers, elapsed, 60 * points / elapsed, failed]
+            [
+                f"{n} x {n} (z1, z3) map",
+                points,
+                workers,
+                elapsed,
+                60 * points / elapsed,
+                cpu / points,
+                failed,
+            ]
         ]
     rows = _throughput_rows(work, reps, workers)
     headers = [
@@ -120,13 +151,17 @@ def main(quick: bool = False) -> str:
         "wall time (s, median)",
         "points/min",
         "speed-up vs serial",
+        "CPU s/point (incl. workers)",
         "errors",
     ]
+    load = os.getloadavg()[0]
     parts = [
         machine_header(),
         "",
         f"Sweep throughput ({'quick' if quick else 'full'} run, {repeat} repeat(s); worker "
-        "start-up included):",
+        f"start-up included; load average {load0:.2f} before, {load:.2f} after: the wall-time "
+        "speed-up of the parallel back ends is bounded by the cores other jobs leave free, the "
+        "CPU time per point is not):",
         "",
         markdown_table(rows, headers, floatfmt=".3g"),
     ]
@@ -134,12 +169,20 @@ def main(quick: bool = False) -> str:
         parts += [
             "",
             "Feedback-vs-optimal map ("
-            + ("quick: 16 points instead of 400" if quick else "400 points")
+            + ("quick: 4 points instead of 400" if quick else "400 points")
             + ", processes back end):",
             "",
             markdown_table(
                 map_rows,
-                ["map", "points", "workers", "wall time (s)", "points/min", "errors"],
+                [
+                    "map",
+                    "points",
+                    "workers",
+                    "wall time (s)",
+                    "points/min",
+                    "CPU s/point",
+                    "errors",
+                ],
                 floatfmt=".4g",
             ),
         ]
@@ -150,5 +193,5 @@ def main(quick: bool = False) -> str:
 
 if __name__ == "__main__":
     cli = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    cli.add_argument("--quick", action="store_true", help="far fewer points (about a minute)")
+    cli.add_argument("--quick", action="store_true", help="far fewer points (a few minutes)")
     print(main(quick=cli.parse_args().quick))
