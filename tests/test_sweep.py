@@ -433,3 +433,26 @@ def test_gap_vs_beta_and_switch_histogram():
     assert heights[round(3 + 0.2, 6)] == 12
     with pytest.raises(ValueError, match="none of the columns"):
         plot_switch_histogram([{"z1": 1.0}])
+
+
+@pytest.mark.heavy
+def test_compare_sweep_same_numbers_serial_and_processes(tmp_path):
+    """The real per-point work (compare_case(problem).summary()) through the engine: two
+    quick points (one switch from (pi, pi, 1, 1)), serial vs a process pool, bit for bit."""
+    from acrobot_ocp.sweep import COMPARE_COLUMNS
+
+    table = {
+        "name": "cmp2",
+        "z0": ["pi", "pi", 1.0, 1.0],
+        "beta": [4.0, 5.0],
+        "evaluate": "compare",
+    }
+    serial = run_sweep(table, tmp_path / "serial", progress=False)
+    procs = run_sweep(table, tmp_path / "processes", backend="processes", workers=2, progress=False)
+    assert serial.header == ("point_id", "index", *COMPARE_COLUMNS)
+    assert serial.status == procs.status == "complete"
+    assert procs.records == serial.records
+    for r in serial.records:
+        assert r["status"] == "ok", r["message"]
+        assert r["tf_optimal"] <= r["tf_feedback"] + 1e-9 and r["gap_percent"] >= -1e-7
+        assert r["pmp_optimal_residual"] < 1e-6 and r["pmp_feedback_satisfied"] is False
