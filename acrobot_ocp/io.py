@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import json
+import math
 from collections.abc import Mapping
 from pathlib import Path
 from types import MappingProxyType
@@ -27,9 +28,25 @@ from .dynamics import make_acrobot
 from .params import AcrobotParams
 from .problem import Problem
 
-__all__ = ["from_data", "load", "save", "to_data"]
+__all__ = ["from_data", "load", "save", "to_data", "to_plain"]
 
 _PACKAGE = __name__.rsplit(".", 1)[0]
+
+
+def to_plain(value: Any) -> Any:
+    """JSON-ready plain data for ``to_dict()``: arrays to lists, NumPy scalars to Python
+    numbers, mappings to ``str``-keyed dicts, non-finite floats to ``None`` (strict JSON)."""
+    if isinstance(value, np.ndarray):
+        return [to_plain(v) for v in value.tolist()] if value.ndim else to_plain(value.item())
+    if isinstance(value, (list, tuple)):
+        return [to_plain(v) for v in value]
+    if isinstance(value, Mapping):
+        return {str(k): to_plain(v) for k, v in value.items()}
+    if isinstance(value, np.generic):
+        return to_plain(value.item())
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
 
 
 def _model_from_description(desc: Mapping[str, Any]) -> Any:

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
@@ -28,6 +27,7 @@ import casadi as ca
 import numpy as np
 
 from .dynamics import ControlAffineModel
+from .io import to_plain
 from .problem import Problem
 
 __all__ = [
@@ -189,7 +189,7 @@ class OCPResult:
             "switch_count": self.switch_count,
             "bang_fraction": self.bang_fraction,
             "strategy": self.strategy,
-            "stats": _plain(self.stats),
+            "stats": to_plain(self.stats),
         }
 
     def plot(self, fig: Any = None, reference: Any = None) -> Any:
@@ -197,18 +197,6 @@ class OCPResult:
         from .plots import plot_ocp
 
         return plot_ocp(self, fig=fig, reference=reference)
-
-
-def _plain(obj: Any) -> Any:
-    if isinstance(obj, Mapping):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    return obj
 
 
 def count_switches(u: np.ndarray, beta: float, *, tol: float = 1e-3) -> int:

@@ -39,6 +39,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from .io import to_plain
 from .problem import Problem
 
 __all__ = [
@@ -246,7 +247,7 @@ class SwitchingTimeSolution:
     hessian: np.ndarray | None = field(default=None, repr=False)
 
     def to_dict(self) -> dict[str, Any]:
-        return _plain({k: getattr(self, k) for k in self.__dataclass_fields__})
+        return to_plain({k: getattr(self, k) for k in self.__dataclass_fields__})
 
 
 def _ipopt_options(tol: float, max_iter: int) -> tuple:
@@ -672,7 +673,7 @@ class IndirectSolution:
     message: str
 
     def to_dict(self) -> dict[str, Any]:
-        return _plain({k: getattr(self, k) for k in self.__dataclass_fields__})
+        return to_plain({k: getattr(self, k) for k in self.__dataclass_fields__})
 
 
 def shoot_indirect(
@@ -846,7 +847,7 @@ class OptimalTrajectory:
     tf: float
 
     def to_dict(self) -> dict[str, Any]:
-        return _plain({k: getattr(self, k) for k in self.__dataclass_fields__})
+        return to_plain({k: getattr(self, k) for k in self.__dataclass_fields__})
 
 
 def dense_trajectory(
@@ -1026,19 +1027,6 @@ def second_order_check(
     }
 
 
-# ------------------------------------------------------------------------------------ helpers
-def _plain(obj: Any) -> Any:
-    if isinstance(obj, Mapping):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, (np.floating, np.integer, np.bool_)):
-        return obj.item()
-    return obj
-
-
 # ------------------------------------------------------------------------ result and the chain
 @dataclass(frozen=True, eq=False)
 class OptimalResult:
@@ -1153,7 +1141,7 @@ class OptimalResult:
             out["pmp"] = self.pmp.to_dict(samples=samples)
         if samples and self.trajectory is not None:
             out["trajectory"] = self.trajectory.to_dict()
-        return _plain(out)
+        return to_plain(out)
 
     def plot(self, fig: Any = None) -> Any:
         """States, control, switching function and Hamiltonian (:func:`plots.plot_optimal`)."""

@@ -30,6 +30,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
+from .io import to_plain
 from .problem import Problem
 
 __all__ = [
@@ -328,21 +329,6 @@ def propagate(
 
 
 # ----------------------------------------------------------------------------------- the report
-def _plain(value: Any) -> Any:
-    """JSON-ready: arrays to lists, non-finite floats to None."""
-    if isinstance(value, np.ndarray):
-        return [_plain(v) for v in value.tolist()] if value.ndim else _plain(value.item())
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, np.generic):
-        return _plain(value.item())
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
 @dataclass(frozen=True, eq=False)
 class PMPReport:
     """The Pontryagin verdict on one piecewise-constant control.
@@ -474,9 +460,9 @@ class PMPReport:
         for name in self.__dataclass_fields__:
             if name in self._SAMPLES or name == "problem":
                 continue
-            out[name] = _plain(getattr(self, name))
+            out[name] = to_plain(getattr(self, name))
         if samples:
-            out["samples"] = {k: _plain(getattr(self, k)) for k in self._SAMPLES}
+            out["samples"] = {k: to_plain(getattr(self, k)) for k in self._SAMPLES}
         return out
 
     def summary(self) -> str:

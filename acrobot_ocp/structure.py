@@ -18,7 +18,6 @@ represent. :func:`structure_from_trajectory` gives the arcs of a feedback trajec
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -370,9 +369,3 @@ def structure_from_trajectory(traj: Any, problem: Any = None) -> SwitchingStruct
         status=status if len(merged_u) > 1 else "no_switch",
         message=msg,
     )
-
-
-def _plain(obj: Any) -> Any:  # pragma: no cover - kept for symmetry with other modules
-    if isinstance(obj, Mapping):
-        return {k: _plain(v) for k, v in obj.items()}
-    return obj
