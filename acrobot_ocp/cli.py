@@ -247,10 +247,19 @@ def _add_sweep(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
+    import signal
+
     from .sweep import load_sweep_spec, run_sweep
 
     spec = load_sweep_spec(args.spec)
     out = Path(args.out) if args.out else Path("results") / spec.name
+
+    def on_term(signum: int, frame: object) -> None:
+        # A kill (or a batch scheduler's SIGTERM) stops the sweep like Ctrl-C: workers are
+        # terminated, the table keeps every finished row, the same command resumes.
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, on_term)
     try:
         result = run_sweep(
             spec,
@@ -263,6 +272,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     except ImportError as exc:
         print(f"acrobot-ocp sweep: error: {exc}", file=sys.stderr)
         return 2
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     print(f"{spec.name}: {result.status}: {result.message}")
     print(
         f"backend {result.backend}, {result.n_computed} point(s) in {result.elapsed:.1f} s"

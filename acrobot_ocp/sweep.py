@@ -860,12 +860,37 @@ def _process_context():
     return multiprocessing.get_context("spawn")
 
 
+def _worker_init() -> None:
+    """Workers die on SIGTERM: a forked worker would otherwise inherit a handler the parent
+    installed (the CLI turns SIGTERM into KeyboardInterrupt), and the pool would catch that
+    as the point's exception and keep the worker computing."""
+    import signal
+
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _terminate_workers(pool) -> None:
+    """Terminate a process pool's workers (public API from Python 3.14 on)."""
+    terminate = getattr(pool, "terminate_workers", None)
+    if terminate is not None:
+        terminate()
+        return
+    # Before 3.14 the worker processes are only reachable through this attribute.
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        if proc.is_alive():
+            proc.terminate()
+
+
 def _iter_processes(fn, todo, workers):
     """Start the pool and submit every point now (before any progress-bar thread exists),
     then yield the results as they complete."""
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=_process_context())
+    pool = ProcessPoolExecutor(
+        max_workers=min(workers, len(todo)),
+        mp_context=_process_context(),
+        initializer=_worker_init,
+    )
     try:
         futures = [pool.submit(_run_point, fn, p) for p in todo]
     except BaseException:
@@ -873,10 +898,22 @@ def _iter_processes(fn, todo, workers):
         raise
 
     def results():
+        done = False
+        pending = set(futures)
         try:
-            for fut in as_completed(futures):
-                yield fut.result()
+            while pending:
+                # Wake up twice a second: a signal delivered to a helper thread (a kill) is
+                # only handled when the main thread runs, not while it blocks indefinitely.
+                finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    yield fut.result()
+            done = True
         finally:
+            if not done:
+                # Interrupted (Ctrl-C, a kill turned into KeyboardInterrupt, an error): stop the
+                # running points now instead of waiting up to a point's duration for them;
+                # their rows are not written and a resume recomputes them.
+                _terminate_workers(pool)
             pool.shutdown(wait=True, cancel_futures=True)
 
     return results()
