@@ -21,7 +21,7 @@ from .feedback import (
 )
 from .io import load, save
 from .model import SymbolicModel, derive
-from .ocp import CVODES, RK4, OCPResult, solve_min_time
+from .ocp import CVODES, RK4, OCPResult, count_switches, solve_min_time
 from .optimal import (
     OptimalResult,
     refine,
@@ -47,7 +47,7 @@ from .problem import Problem, load_problem, load_problems, load_suite
 from .reference import DoubleIntegrator, double_integrator_optimum
 from .simulate import Arc, Event, Trajectory, simulate
 from .structure import SwitchingStructure, detect_structure, structure_from_trajectory
-from .sweep import SweepResult, SweepSpec, load_sweep_spec, run_sweep
+from .sweep import SweepResult, SweepSpec, load_results, load_sweep_spec, run_sweep
 
 __version__ = "0.1.0"
 
@@ -82,6 +82,7 @@ __all__ = [
     "animate",
     "available_models",
     "compare_case",
+    "count_switches",
     "derive",
     "detect_structure",
     "double_integrator_optimum",
@@ -90,6 +91,7 @@ __all__ = [
     "load_model",
     "load_problem",
     "load_problems",
+    "load_results",
     "load_suite",
     "load_sweep_spec",
     "lqr_design",
