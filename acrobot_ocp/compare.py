@@ -25,7 +25,31 @@ from .pmp import PMPReport, verify
 from .problem import Problem
 from .simulate import Trajectory, simulate
 
-__all__ = ["CaseComparison", "Comparison", "compare_case", "run"]
+__all__ = ["SUMMARY_COLUMNS", "CaseComparison", "Comparison", "compare_case", "run"]
+
+#: Keys of :meth:`CaseComparison.summary`, in order (the columns of a sweep's CSV table).
+SUMMARY_COLUMNS: tuple[str, ...] = (
+    "name",
+    "z1",
+    "z2",
+    "z3",
+    "z4",
+    "beta",
+    "eps",
+    "tf_feedback",
+    "switches_feedback",
+    "tf_direct",
+    "direct_success",
+    "tf_optimal",
+    "switches_optimal",
+    "gap_percent",
+    "pmp_feedback_satisfied",
+    "pmp_feedback_residual",
+    "pmp_optimal_residual",
+    "second_order",
+    "status",
+    "message",
+)
 
 
 def _fmt_times(times: Sequence[float], digits: int = 4) -> str:
@@ -82,7 +106,7 @@ class CaseComparison:
         return 100.0 * (self.feedback.tf - self.optimal.tf) / self.optimal.tf
 
     def summary(self) -> dict[str, Any]:
-        """A flat record of scalars (one row of a table or a sweep's CSV)."""
+        """A flat record of scalars, keyed by :data:`SUMMARY_COLUMNS` (a row of a sweep's CSV)."""
         p = self.problem
         so = self.optimal.second_order or {}
         opt_pmp = self.optimal.pmp

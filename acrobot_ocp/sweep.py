@@ -49,6 +49,7 @@ from typing import Any
 
 import numpy as np
 
+from .compare import SUMMARY_COLUMNS
 from .params import load_model, read_toml
 from .problem import SETTINGS_KEYS, Problem, parse_number
 
@@ -70,29 +71,8 @@ __all__ = [
 
 BACKENDS = ("serial", "processes", "dask")
 
-#: Columns of :func:`evaluate_point` (the flat record of ``CaseComparison.summary()``).
-COMPARE_COLUMNS: tuple[str, ...] = (
-    "name",
-    "z1",
-    "z2",
-    "z3",
-    "z4",
-    "beta",
-    "eps",
-    "tf_feedback",
-    "switches_feedback",
-    "tf_direct",
-    "direct_success",
-    "tf_optimal",
-    "switches_optimal",
-    "gap_percent",
-    "pmp_feedback_satisfied",
-    "pmp_feedback_residual",
-    "pmp_optimal_residual",
-    "second_order",
-    "status",
-    "message",
-)
+#: Columns of :func:`evaluate_point`: the flat record of ``CaseComparison.summary()``.
+COMPARE_COLUMNS: tuple[str, ...] = SUMMARY_COLUMNS
 
 #: Columns of :func:`feedback_point` (the energy law only: cheap maps of the feedback time).
 FEEDBACK_COLUMNS: tuple[str, ...] = (

@@ -11,7 +11,7 @@ import pytest
 from matplotlib.figure import Figure
 
 from acrobot_ocp import io
-from acrobot_ocp.compare import Comparison, compare_case
+from acrobot_ocp.compare import SUMMARY_COLUMNS, Comparison, compare_case
 from acrobot_ocp.problem import load_problem
 
 
@@ -22,6 +22,7 @@ def case3():
 
 def test_case3_answers_the_research_question(case3):
     s = case3.summary()
+    assert tuple(s) == SUMMARY_COLUMNS  # the sweep's CSV header is this tuple
     assert case3.success, case3.message
     # The feedback time is feasible, the direct one is bounded by it, the optimum beats both.
     assert s["tf_direct"] <= s["tf_feedback"] + 1e-12
