@@ -176,7 +176,11 @@ def _compiler() -> str | None:
 
 
 def compile_functions(
-    functions: dict[str, ca.Function], *, directory: Path | None = None, tag: str = "acrobot"
+    functions: dict[str, ca.Function],
+    *,
+    directory: Path | None = None,
+    tag: str = "acrobot",
+    optimization: str = "-O2",
 ) -> dict[str, ca.Function] | None:
     """Compile CasADi functions to one shared library, cached on disk by content hash.
 
@@ -189,6 +193,9 @@ def compile_functions(
         Cache directory; default :func:`cache_dir`.
     tag : str
         Prefix of the library name.
+    optimization : str
+        The compiler's optimisation flag (``-O1`` compiles large generated files several
+        times faster than ``-O2`` at nearly the same speed).
 
     Returns
     -------
@@ -201,7 +208,7 @@ def compile_functions(
         warnings.warn("no C compiler found: using the pure-Python back ends", stacklevel=2)
         return None
     directory = Path(directory) if directory is not None else cache_dir()
-    digest = hashlib.sha256(ca.__version__.encode())
+    digest = hashlib.sha256((ca.__version__ + optimization).encode())
     for name in sorted(functions):
         digest.update(name.encode())
         digest.update(functions[name].serialize().encode())
@@ -218,7 +225,7 @@ def compile_functions(
             result = subprocess.run(
                 [
                     cc,
-                    "-O2",
+                    optimization,
                     "-fPIC",
                     "-shared",
                     str(Path(tmp) / f"{tag}_{key}.c"),

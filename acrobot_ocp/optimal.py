@@ -90,8 +90,7 @@ def _extrapolated_midpoint(rhs: Any, x: Any, H: Any, stages: int) -> Any:
     return table[-1][-1]
 
 
-@lru_cache(maxsize=64)
-def _step(model: Any, costate: bool, stages: int) -> ca.Function:
+def _step_sx(model: Any, costate: bool, stages: int) -> ca.Function:
     """SX step ``(x, h, u) -> x(h)`` of the state (or the state and costate) equations."""
     nx = int(model.nx)
     b = ca.DM(np.asarray(model.b, dtype=float))
@@ -110,6 +109,30 @@ def _step(model: Any, costate: bool, stages: int) -> ca.Function:
         return ca.vertcat(zdot, -ca.mtimes(jac(z).T, y[nx:]))
 
     return ca.Function("step", [x, h, u], [_extrapolated_midpoint(rhs, x, h, stages)])
+
+
+@lru_cache(maxsize=64)
+def _step(model: Any, costate: bool, stages: int) -> ca.Function:
+    """The step of :func:`_step_sx` compiled to C with the derivatives the chain uses.
+
+    Every flow, gradient, Hessian-vector product and shooting Jacobian of this module is a
+    chain of calls of this step and of its first (and, for the state, forward-over-adjoint)
+    derivatives; compiled they run 2.5-5x faster than CasADi's virtual machine. The library
+    is cached on disk by content hash (see :func:`~acrobot_ocp.codegen.compile_functions`);
+    without a C compiler the SX step is used, with the same results.
+    """
+    sx = _step_sx(model, costate, stages)
+    derivatives = [sx.forward(1), sx.reverse(1)]
+    if not costate:
+        derivatives.append(sx.reverse(1).forward(1))
+    from .codegen import compile_functions
+
+    lib = compile_functions(
+        {f.name(): f for f in (sx, *derivatives)},
+        tag=f"gbs{stages}_{'costate' if costate else 'state'}",
+        optimization="-O1",
+    )
+    return lib[sx.name()] if lib is not None else sx
 
 
 @lru_cache(maxsize=512)
@@ -142,11 +165,47 @@ def _steps_for(durations: Sequence[float], h_max: float) -> tuple[int, ...]:
 
 # --------------------------------------------------------------------- switching-time problem
 @dataclass(frozen=True)
-class _STOFunctions:
-    z_tf: ca.Function  # (d, p) -> z(tf)
-    g_jac: ca.Function  # (d, p) -> (g, dg/dd)
-    hess: ca.Function  # (d, p, nu) -> hessian of the Lagrangian sum d + nu^T g in d
-    graph: dict[str, ca.MX] = field(repr=False)
+class _ArcDerivatives:
+    """Flow of one arc of ``n`` steps and its exact discrete derivatives (cached per ``n``).
+
+    ``w = (x0, d)``: ``adjoint`` is ``d(lam^T x(d))/dw``, ``tangent`` the directional
+    derivative of ``x(d)`` along ``dw`` and ``hvp`` the directional derivative of ``adjoint``
+    along ``(dw, dlam)`` (forward over reverse). None depends on the switching structure, so a
+    structure is evaluated by chaining calls instead of building a graph per structure.
+    """
+
+    flow: ca.Function  # (x0, d, u) -> x(d)
+    adjoint: ca.Function  # (x0, d, u, lam) -> (nx + 1,)
+    tangent: ca.Function  # (x0, d, u, dx0, dd) -> (nx,)
+    hvp: ca.Function  # (x0, d, u, lam, dx0, dd, dlam) -> (nx + 1,)
+
+
+@lru_cache(maxsize=256)
+def _arc_derivatives(model: Any, n: int, stages: int) -> _ArcDerivatives:
+    flow = _arc_flow(model, n, False, stages)
+    nx = int(model.nx)
+    x0, d, u = ca.MX.sym("x0", nx), ca.MX.sym("d"), ca.MX.sym("u")
+    lam, dx, dd, dlam = (
+        ca.MX.sym("lam", nx),
+        ca.MX.sym("dx", nx),
+        ca.MX.sym("dd"),
+        ca.MX.sym("dlam", nx),
+    )
+    xe = flow(x0, d, u)
+    w = ca.vertcat(x0, d)
+    adj = ca.gradient(ca.dot(lam, xe), w)
+    return _ArcDerivatives(
+        flow=flow,
+        adjoint=ca.Function("arc_adjoint", [x0, d, u, lam], [adj]),
+        tangent=ca.Function(
+            "arc_tangent", [x0, d, u, dx, dd], [ca.jtimes(xe, w, ca.vertcat(dx, dd))]
+        ),
+        hvp=ca.Function(
+            "arc_hvp",
+            [x0, d, u, lam, dx, dd, dlam],
+            [ca.jtimes(adj, ca.vertcat(w, lam), ca.vertcat(dx, dd, dlam))],
+        ),
+    )
 
 
 def _terminal(model: Any, eps: float) -> tuple[ca.Function, int]:
@@ -154,42 +213,139 @@ def _terminal(model: Any, eps: float) -> tuple[ca.Function, int]:
     return g, int(g.size1_out(0))
 
 
-@lru_cache(maxsize=128)
-def _sto_functions(model: Any, eps: float, steps: tuple[int, ...], stages: int) -> _STOFunctions:
-    nx = int(model.nx)
-    m = len(steps)
-    g_fun, _ = _terminal(model, eps)
-    d = ca.MX.sym("d", m)
-    p = ca.MX.sym("p", nx + m)  # z0, arc controls
-    z = p[:nx]
-    for k, n in enumerate(steps):
-        z = _arc_flow(model, n, False, stages)(z, d[k], p[nx + k])
+@lru_cache(maxsize=64)
+def _terminal_derivatives(model: Any, eps: float) -> tuple[ca.Function, ca.Function]:
+    """``z -> (g, dg/dz)`` and ``(z, nu) -> d^2 (nu^T g)/dz^2`` of the terminal constraint."""
+    g_fun, ng = _terminal(model, eps)
+    z, nu = ca.SX.sym("z", int(model.nx)), ca.SX.sym("nu", ng)
     g = g_fun(z)
-    nu = ca.MX.sym("nu", g.size1())
-    L = ca.sum1(d) + ca.dot(nu, g)
-    return _STOFunctions(
-        z_tf=ca.Function("z_tf", [d, p], [z]),
-        g_jac=ca.Function("g_jac", [d, p], [g, ca.jacobian(g, d)]),
-        hess=ca.Function("sto_hessian", [d, p, nu], [ca.hessian(L, d)[0]]),
-        graph={"d": d, "p": p, "g": g},
+    return (
+        ca.Function("g_G", [z], [g, ca.jacobian(g, z)]),
+        ca.Function("g_W", [z, nu], [ca.hessian(ca.dot(nu, g), z)[0]]),
     )
 
 
-@lru_cache(maxsize=128)
+def _arc_states(
+    problem: Problem, controls: Sequence[float], d: np.ndarray, steps: tuple[int, ...], stages: int
+) -> list[np.ndarray]:
+    """The state at the start of every arc and at ``tf`` (``m + 1`` vectors)."""
+    xs = [np.asarray(problem.z0, dtype=float)]
+    for k, n in enumerate(steps):
+        flow = _arc_derivatives(problem.model, n, stages).flow
+        xs.append(np.array(flow(xs[-1], d[k], controls[k])).reshape(-1))
+    return xs
+
+
+def _sto_gradient(
+    problem: Problem, controls: Sequence[float], d: np.ndarray, steps: tuple[int, ...], stages: int
+) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    """``g(z(tf))``, ``dg/dd`` (shape ``(ng, m)``) and the arc states, by one adjoint sweep per
+    row of ``g``.
+
+    Notes
+    -----
+    With ``x_{k+1} = F_k(x_k, d_k)`` the reverse sweep ``(a_k, dg_i/dd_k) = d(a_{k+1}^T
+    F_k)/d(x_k, d_k)`` from ``a_m = dg_i/dz`` gives the exact gradient of the discrete flow.
+    """
+    g_G, _ = _terminal_derivatives(problem.model, float(problem.eps))
+    xs = _arc_states(problem, controls, d, steps, stages)
+    g, G = (np.array(v) for v in g_G(xs[-1]))
+    g = g.reshape(-1)
+    nx, m = int(problem.model.nx), len(steps)
+    A = np.zeros((g.size, m))
+    for i in range(g.size):
+        a = G[i]
+        for k in reversed(range(m)):
+            r = np.array(
+                _arc_derivatives(problem.model, steps[k], stages).adjoint(
+                    xs[k], d[k], controls[k], a
+                )
+            ).reshape(-1)
+            a, A[i, k] = r[:nx], r[nx]
+    return g, A, xs
+
+
+def _sto_hessian(
+    problem: Problem,
+    controls: Sequence[float],
+    d: np.ndarray,
+    nu: np.ndarray,
+    steps: tuple[int, ...],
+    stages: int,
+) -> np.ndarray:
+    """Exact Hessian of ``L = sum d + nu^T g(z(tf))`` in the durations, shape ``(m, m)``.
+
+    Notes
+    -----
+    One forward-over-reverse sweep per duration: the tangent ``x'_k`` of the arc states along
+    ``e_j`` forward, then the adjoint ``a_k`` and its tangent ``a'_k`` backward from
+    ``a_m = (dg/dz)^T nu`` and ``a'_m = d^2(nu^T g)/dz^2 x'_m``; column ``j`` collects the
+    ``d``-components of the tangents of the arc adjoints.
+    """
+    g_G, g_W = _terminal_derivatives(problem.model, float(problem.eps))
+    model, nx, m = problem.model, int(problem.model.nx), len(steps)
+    arcs = [_arc_derivatives(model, n, stages) for n in steps]
+    xs = _arc_states(problem, controls, d, steps, stages)
+    G = np.array(g_G(xs[-1])[1])
+    W = np.array(g_W(xs[-1], nu))
+    adjoints = [G.T @ nu]
+    for k in reversed(range(m)):
+        r = np.array(arcs[k].adjoint(xs[k], d[k], controls[k], adjoints[0])).reshape(-1)
+        adjoints.insert(0, r[:nx])
+    # adjoints[k] is the adjoint of x_k (k = 0..m); arc k is seeded with adjoints[k + 1].
+    Hm = np.zeros((m, m))
+    for j in range(m):
+        tangents = [np.zeros(nx)]
+        for k in range(m):
+            dd = 1.0 if k == j else 0.0
+            tangents.append(
+                np.array(arcs[k].tangent(xs[k], d[k], controls[k], tangents[k], dd)).reshape(-1)
+            )
+        da = W @ tangents[m]
+        for k in reversed(range(m)):
+            dd = 1.0 if k == j else 0.0
+            r = np.array(
+                arcs[k].hvp(xs[k], d[k], controls[k], adjoints[k + 1], tangents[k], dd, da)
+            ).reshape(-1)
+            da, Hm[k, j] = r[:nx], r[nx]
+    return 0.5 * (Hm + Hm.T)
+
+
+@lru_cache(maxsize=256)
 def _sto_solver(
     model: Any, eps: float, steps: tuple[int, ...], stages: int, ipopt: tuple
 ) -> ca.Function:
     """IPOPT on ``min sum d s.t. g = 0`` with a limited-memory Hessian (cached per structure).
 
-    The exact Hessian costs one forward-over-reverse sweep per arc through the flow and, on
-    this non-convex landscape, lets IPOPT jump between basins; the quasi-Newton iteration is
-    several times cheaper and stays near its start (the polish is exact Newton, see
-    :func:`_kkt_newton`).
+    The graph chains the cached arc flows, so building it costs milliseconds. The exact
+    Hessian on this non-convex landscape lets IPOPT jump between basins; the quasi-Newton
+    iteration stays near its start (the polish is exact Newton, see :func:`_kkt_newton`).
     """
-    fns = _sto_functions(model, eps, steps, stages)
-    gr = fns.graph
-    nlp = {"x": gr["d"], "p": gr["p"], "f": ca.sum1(gr["d"]), "g": gr["g"]}
+    nx = int(model.nx)
+    g_fun, _ = _terminal(model, eps)
+    d = ca.MX.sym("d", len(steps))
+    p = ca.MX.sym("p", nx + len(steps))  # z0, arc controls
+    z = p[:nx]
+    for k, n in enumerate(steps):
+        z = _arc_derivatives(model, n, stages).flow(z, d[k], p[nx + k])
+    nlp = {"x": d, "p": p, "f": ca.sum1(d), "g": g_fun(z)}
     return ca.nlpsol("sto", "ipopt", nlp, {"ipopt": dict(ipopt), "print_time": False})
+
+
+def _ipopt_options(tol: float, max_iter: int) -> tuple:
+    return (
+        ("tol", tol),
+        ("constr_viol_tol", tol),
+        ("acceptable_tol", 1e3 * tol),
+        ("max_iter", int(max_iter)),
+        ("print_level", 0),
+        ("sb", "yes"),
+        ("hessian_approximation", "limited-memory"),
+        # With at most a few tens of durations, a long memory is a nearly exact Hessian.
+        ("limited_memory_max_history", 20),
+        # Durations are all seconds of similar size: no automatic gradient scaling.
+        ("nlp_scaling_method", "none"),
+    )
 
 
 @dataclass(frozen=True)
@@ -248,22 +404,6 @@ class SwitchingTimeSolution:
 
     def to_dict(self) -> dict[str, Any]:
         return to_plain({k: getattr(self, k) for k in self.__dataclass_fields__})
-
-
-def _ipopt_options(tol: float, max_iter: int) -> tuple:
-    return (
-        ("tol", tol),
-        ("constr_viol_tol", tol),
-        ("acceptable_tol", 1e3 * tol),
-        ("max_iter", int(max_iter)),
-        ("print_level", 0),
-        ("sb", "yes"),
-        ("hessian_approximation", "limited-memory"),
-        # With at most a few tens of durations, a long memory is a nearly exact Hessian.
-        ("limited_memory_max_history", 20),
-        # Durations are all seconds of similar size: no automatic gradient scaling.
-        ("nlp_scaling_method", "none"),
-    )
 
 
 def _clean_structure(
@@ -346,20 +486,15 @@ def _kkt_newton(
 
     Returns ``d, nu, H, iterations, max|g|, max|stationarity|, status``.
     """
-    fns = _sto_functions(problem.model, float(problem.eps), steps, stages)
-    hfns = (
-        fns
-        if hess_steps is None
-        else _sto_functions(problem.model, float(problem.eps), hess_steps, stages)
-    )
-    p = np.concatenate([np.asarray(problem.z0, dtype=float), np.asarray(controls, dtype=float)])
+    p_controls = [float(u) for u in controls]
     d, nu = np.asarray(d0, dtype=float).copy(), np.asarray(nu0, dtype=float).copy()
     m, ng = d.size, nu.size
-    Hm = np.array(hfns.hess(d, p, nu))
+    Hm = _sto_hessian(
+        problem, p_controls, d, nu, steps if hess_steps is None else hess_steps, stages
+    )
 
     def residual(d: np.ndarray, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        g, A = fns.g_jac(d, p)
-        g, A = np.array(g).reshape(-1), np.array(A).reshape(ng, m)
+        g, A, _ = _sto_gradient(problem, p_controls, d, steps, stages)
         return np.concatenate([1.0 + A.T @ nu, g]), A
 
     F, A = residual(d, nu)
@@ -467,8 +602,6 @@ def solve_switching_times(
     if not all(math.isfinite(d) for d in ds):
         raise ValueError(f"durations must be finite, got {ds}")
     nx = int(problem.model.nx)
-    eps = float(problem.eps)
-    ipopt = _ipopt_options(search_tol, max_iter)
     iterations = 0
     removed = 0
     notes: list[str] = []
@@ -478,21 +611,22 @@ def solve_switching_times(
     steps: tuple[int, ...] = ()
     d_sol = np.asarray(ds)
     nu = np.zeros(0)
-    z0 = np.asarray(problem.z0, dtype=float)
     for _ in range(max_rounds):
         if not controls:
             break
         steps = _steps_for(ds, h_search)
-        solver = _sto_solver(problem.model, eps, steps, stages, ipopt)
         centre = np.asarray(ds)
         radius = trust * (centre + 0.2 * centre.sum() / centre.size)
         lb = np.maximum(centre - radius, 0.0)
         ub = centre + radius
-        p = np.concatenate([z0, controls])
-        sol = solver(x0=centre, p=p, lbx=lb, ubx=ub, lbg=0.0, ubg=0.0)
-        st = solver.stats()
-        status = str(st.get("return_status", "unknown"))
-        iterations += int(st.get("iter_count", 0))
+        solver = _sto_solver(
+            problem.model, float(problem.eps), steps, stages, _ipopt_options(search_tol, max_iter)
+        )
+        sol = solver(
+            x0=centre, p=np.concatenate([problem.z0, controls]), lbx=lb, ubx=ub, lbg=0.0, ubg=0.0
+        )
+        status = str(solver.stats().get("return_status", "unknown"))
+        iterations += int(solver.stats().get("iter_count", 0))
         d_sol = np.array(sol["x"]).reshape(-1)
         nu = np.array(sol["lam_g"]).reshape(-1)
         tf = float(np.sum(d_sol))
@@ -530,10 +664,8 @@ def solve_switching_times(
             math.inf, math.inf, (), h_max, iterations, removed, "empty", False,
             "every arc collapsed: no bang-bang structure left",
         )  # fmt: skip
-    ipopt_ok = status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-    p = np.concatenate([z0, controls])
     hess = None
-    if polish and ipopt_ok:
+    if polish and status in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
         fine = _steps_for(d_sol, h_max)
         d_new, nu_new, hess, it, _, _, nstatus = _kkt_newton(
             problem, controls, d_sol, nu, fine, stages, hess_steps=steps, tol=tol
@@ -542,11 +674,8 @@ def solve_switching_times(
         notes.append(f"Newton polish {nstatus} in {it} iteration(s)")
         if nstatus == "converged":
             d_sol, nu, steps, status = d_new, nu_new, fine, "converged"
-    fns = _sto_functions(problem.model, eps, steps, stages)
-    z_tf = np.array(fns.z_tf(d_sol, p)).reshape(-1)
-    g, A = fns.g_jac(d_sol, p)
-    g = np.array(g).reshape(-1)
-    A = np.array(A).reshape(g.size, -1)
+    g, A, xs = _sto_gradient(problem, controls, d_sol, steps, stages)
+    z_tf = xs[-1]
     resid = float(np.max(np.abs(g)))
     kkt = float(np.max(np.abs(1.0 + A.T @ nu)))
     success = status in ("converged", "Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -949,17 +1078,11 @@ def second_order_check(
     controls = np.asarray(sto.arc_controls, dtype=float)
     m = controls.size
     nx = model_nx(problem)
-    fns = _sto_functions(problem.model, float(problem.eps), sto.steps, stages)
-    p = np.concatenate([np.asarray(problem.z0, dtype=float), controls])
     # The Hessian on the search grid: its error (~1e-7 relative) is far below any eigenvalue
     # that decides the verdict, at a quarter of the cost of the accurate grid.
     h_steps = _steps_for(sto.durations, max(h_hessian, sto.h_max))
-    Hm = np.array(
-        _sto_functions(problem.model, float(problem.eps), h_steps, stages).hess(
-            sto.durations, p, sto.nu
-        )
-    )
-    A = np.array(fns.g_jac(sto.durations, p)[1])
+    Hm = _sto_hessian(problem, list(controls), sto.durations, sto.nu, h_steps, stages)
+    A = _sto_gradient(problem, list(controls), sto.durations, sto.steps, stages)[1]
     # Tangent space of the terminal constraint: null space of dg/dd by SVD.
     _, sv, vt = np.linalg.svd(A)
     rank = int(np.sum(sv > 1e-10 * max(sv.max(initial=0.0), 1.0)))
