@@ -44,10 +44,15 @@ __all__ = [
 class RK4:
     """Classic Runge-Kutta of order 4 with ``substeps`` equal steps per control interval.
 
-    The whole NLP is then one SX expression graph (fast evaluation, exact Hessian).
+    The step, its Jacobian and the Hessian of ``mu^T step`` are small SX functions of one
+    interval, evaluated over all intervals with ``map``; the exact Hessian of the NLP is
+    assembled from them. With ``compiled`` (default) they are compiled to C once per model
+    and ``substeps`` (cached on disk, see :func:`acrobot_ocp.codegen.compile_functions`;
+    CasADi's virtual machine when no C compiler is available).
     """
 
     substeps: int = 4
+    compiled: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.substeps, int) or self.substeps < 1:
@@ -81,8 +86,10 @@ _MAX_WALL = 60.0
 _CHAIN = ("regularised-homotopy", "direct", "tf-continuation", "grid-continuation")
 #: Weights of the regularised homotopy (the problem proper, rho = 0, follows with the
 #: switching structure held), and the weights tried for its first, cold stage.
-_RHOS = (1.0, 1e-1, 1e-2, 1e-3)
+_RHOS = (10.0, 1.0, 1e-1, 1e-2, 1e-3)
 _RHO_START = (1e-1, 1.0)
+#: Halvings (in log rho) of a failed continuation step before the homotopy gives up.
+_BISECT = 2
 
 
 # ------------------------------------------------------------------------------------- result
@@ -258,6 +265,188 @@ def _terminal_in_eps(model: ControlAffineModel) -> tuple[ca.Function, ca.Functio
     return g0, slope
 
 
+def _interval_functions(model: ControlAffineModel, substeps: int, compiled: bool) -> dict:
+    """Per-interval SX functions of one RK4 step in the scaled variables, maybe compiled to C.
+
+    With ``x = (zs, v, s)`` (scaled state, scaled control, scaled horizon) and
+    ``q = (beta, c, D)`` (``c = T_ref / N``), ``phi(x, q) = F(D zs, beta v, c s) / D`` is the
+    scaled end state of the interval; ``phi_jac`` its dense Jacobian in ``x`` (column-major),
+    ``phi_hess`` the upper triangle (row-major order of ``numpy.triu_indices``) of the Hessian
+    of ``mu^T phi`` in ``x``. They do not depend on N, so one compiled library (cached on disk
+    by :func:`acrobot_ocp.codegen.compile_functions`) serves every grid.
+    """
+    return dict(_interval_functions_cached(model, substeps, compiled))
+
+
+@lru_cache(maxsize=32)
+def _interval_functions_cached(
+    model: ControlAffineModel, substeps: int, compiled: bool
+) -> tuple[tuple[str, ca.Function], ...]:
+    nx = model.nx
+    f = model.casadi["f"]
+    b = ca.DM(np.asarray(model.b, dtype=float))
+    x = ca.SX.sym("x", nx + 2)
+    q = ca.SX.sym("q", nx + 2)
+    mu = ca.SX.sym("mu", nx)
+    beta, c, D = q[0], q[1], q[2:]
+    y = _rk4_step(f, b, D * x[:nx], beta * x[nx], c * x[nx + 1], substeps) / D
+    hess = ca.densify(ca.hessian(ca.dot(mu, y), x)[0])
+    rows, cols = np.triu_indices(nx + 2)
+    phi = ca.Function("ocp_phi", [x, q], [y])
+    fns = {
+        "ocp_phi": phi,
+        # First derivatives of phi under the names CasADi's External looks up in the same
+        # library, so that the compiled phi stays differentiable inside the MX graph.
+        "fwd1_ocp_phi": phi.forward(1),
+        "adj1_ocp_phi": phi.reverse(1),
+        "ocp_phi_jac": ca.Function("ocp_phi_jac", [x, q], [ca.vec(ca.densify(ca.jacobian(y, x)))]),
+        "ocp_phi_hess": ca.Function(
+            "ocp_phi_hess",
+            [x, q, mu],
+            [ca.vertcat(*[hess[i, j] for i, j in zip(rows, cols, strict=True)])],
+        ),
+    }
+    if compiled:
+        from .codegen import compile_functions
+
+        ext = compile_functions(fns, tag="ocp_rk4")
+        if ext is not None:
+            fns = ext
+    return tuple(fns.items())
+
+
+def _csc(nrow: int, ncol: int, rows: list[int], cols: list[int], values: ca.MX) -> ca.MX:
+    """Sparse MX matrix from triplets (no duplicates) whose values are listed in ``values``."""
+    r, c = np.asarray(rows), np.asarray(cols)
+    order = np.lexsort((r, c))  # CasADi stores nonzeros column by column, rows ascending
+    sp = ca.Sparsity.triplet(nrow, ncol, r[order].tolist(), c[order].tolist())
+    if sp.nnz() != len(r):
+        raise AssertionError("duplicate entries in a sparse assembly")  # a bug, not input
+    return ca.MX(sp, values[order.tolist()])
+
+
+def _build_rk4(
+    model: ControlAffineModel,
+    N: int,
+    method: RK4,
+    ipopt: tuple[tuple[str, Any], ...],
+    eps_key: float | None,
+) -> _Built:
+    # The constraint Jacobian and the Lagrangian Hessian of multiple shooting are assembled
+    # from per-interval blocks: row block k of the Jacobian depends on (z_k, u_k, tf) only,
+    # and the Hessian is block-diagonal in (z_k, u_k) with an arrow in tf. One small SX
+    # function per block (compiled to C), mapped over the intervals, replaces CasADi's
+    # differentiation of the whole expanded NLP: ~20x faster to build and ~10x faster to
+    # evaluate, with the same numbers to rounding.
+    nx = model.nx
+    n6 = nx + 2
+    fns = _interval_functions(model, method.substeps, method.compiled)
+    phi, jac, hess = (fns[k].map(N) for k in ("ocp_phi", "ocp_phi_jac", "ocp_phi_hess"))
+    s = ca.MX.sym("s")
+    zs = ca.MX.sym("zs", nx, N + 1)
+    v = ca.MX.sym("v", N)
+    z0 = ca.MX.sym("z0", nx)
+    beta = ca.MX.sym("beta")
+    eps = ca.MX.sym("eps")
+    T_ref = ca.MX.sym("T_ref")
+    D = ca.MX.sym("D", nx)
+    rho = ca.MX.sym("rho")
+    p = ca.vertcat(z0, beta, eps, T_ref, D, rho)
+    w = ca.vertcat(s, ca.vec(zs), v)
+    q = ca.vertcat(beta, T_ref / N, D)
+    X = ca.vertcat(zs[:, :N], v.T, ca.repmat(s, 1, N))  # column k: (zs_k, v_k, s)
+    defect = phi(X, q) - zs[:, 1:]  # scaled: (F(z_k, u_k) - z_{k+1}) / D
+
+    # Terminal constraint on the scaled last node, with its Jacobian and Hessian.
+    zN, Dn, en = ca.SX.sym("zN", nx), ca.SX.sym("D", nx), ca.SX.sym("eps")
+    if eps_key is None:
+        g0, g1 = _terminal_in_eps(model)
+        gTs = g0(Dn * zN) + en * g1(Dn * zN)
+    else:
+        gTs = model.terminal_function(eps_key)(Dn * zN)
+    ng = int(gTs.numel())
+    nu = ca.SX.sym("nu", ng)
+    hT = ca.densify(ca.hessian(ca.dot(nu, gTs), zN)[0])
+    tri = np.triu_indices(nx)
+    term = ca.Function("ocp_term", [zN, Dn, en], [gTs, ca.vec(ca.densify(ca.jacobian(gTs, zN)))])
+    h_tri = ca.vertcat(*[hT[i, j] for i, j in zip(*tri, strict=True)])
+    term_hess = ca.Function("ocp_term_hess", [zN, Dn, en, nu], [h_tri])
+    gT, jT = term(zs[:, N], D, eps)
+    g = ca.vertcat(zs[:, 0] - z0 / D, ca.vec(defect), gT)
+    n_g = nx * (N + 1) + ng
+    n_w = 1 + nx * (N + 1) + N
+    J = s + rho * ca.sumsqr(v) / N
+
+    def iz(k: int, i: int) -> int:  # index of zs_k[i] in w
+        return 1 + nx * k + i
+
+    def local(k: int, a: int) -> int:  # index in w of entry a of the block x_k = (zs_k, v_k, s)
+        return iz(k, a) if a < nx else (1 + nx * (N + 1) + k if a == nx else 0)
+
+    # Jacobian of g: identity for z_0, the blocks d phi_k / d x_k and -I for z_{k+1}, the
+    # terminal row.
+    rows: list[int] = list(range(nx))
+    cols: list[int] = [iz(0, i) for i in range(nx)]
+    for k in range(N):
+        for a in range(n6):
+            rows += [nx * (k + 1) + i for i in range(nx)]
+            cols += [local(k, a)] * nx
+    for k in range(N):
+        rows += [nx * (k + 1) + i for i in range(nx)]
+        cols += [iz(k + 1, i) for i in range(nx)]
+    for j in range(nx):
+        rows += [nx * (N + 1) + i for i in range(ng)]
+        cols += [iz(N, j)] * ng
+    jac_values = ca.vertcat(ca.DM.ones(nx), ca.vec(jac(X, q)), -ca.DM.ones(nx * N), jT)
+    jac_g = _csc(n_g, n_w, rows, cols, jac_values)
+
+    # Upper triangle of the Hessian of lam_f J + lam_g^T g: per-interval blocks, the (tf, tf)
+    # entry summed over the intervals, the terminal block, and lam_f 2 rho / N on the v's.
+    lam_f = ca.MX.sym("lam_f")
+    lam_g = ca.MX.sym("lam_g", n_g)
+    blocks = hess(X, q, ca.reshape(lam_g[nx : nx * (N + 1)], nx, N))  # (n6 (n6+1)/2, N)
+    pairs = list(zip(*np.triu_indices(n6), strict=True))
+    ss = pairs.index((n6 - 1, n6 - 1))
+    vv = pairs.index((nx, nx))
+    keep = [t for t in range(len(pairs)) if t != ss]
+    bump = ca.DM([1.0 if t == vv else 0.0 for t in keep])
+    per_interval = blocks[keep, :] + ca.repmat(bump * (2.0 * rho * lam_f / N), 1, N)
+    rows, cols = [], []
+    for k in range(N):
+        for t in keep:
+            ga, gb = local(k, pairs[t][0]), local(k, pairs[t][1])
+            rows.append(min(ga, gb))
+            cols.append(max(ga, gb))
+    rows.append(0)
+    cols.append(0)
+    for i, j in zip(*tri, strict=True):
+        rows.append(iz(N, i))
+        cols.append(iz(N, j))
+    hess_values = ca.vertcat(
+        ca.vec(per_interval), ca.sum2(blocks[ss, :]), term_hess(zs[:, N], D, eps, lam_g[-ng:])
+    )
+    hess_l = _csc(n_w, n_w, rows, cols, hess_values)
+
+    opts: dict[str, Any] = {
+        "ipopt": dict(ipopt),
+        "print_time": False,
+        "jac_g": ca.Function("nlp_jac_g", [w, p], [g, jac_g], ["x", "p"], ["g", "jac_g_x"]),
+        "hess_lag": ca.Function(
+            "nlp_hess_l",
+            [w, p, lam_f, lam_g],
+            [hess_l],
+            ["x", "p", "lam_f", "lam_g"],
+            ["triu_hess_gamma_x_x"],
+        ),
+    }
+    solver = ca.nlpsol("ocp", "ipopt", {"x": w, "p": p, "f": J, "g": g}, opts)
+    defects = ca.Function("defects", [w, p], [ca.diag(D) @ defect])
+    lam = ca.MX.sym("lam", n_g)
+    grad = ca.mtimes(jac_g[:, n_w - N :].T, lam) + 2.0 * rho * v / N
+    grad_v = ca.Function("grad_v", [w, p, lam], [grad])
+    return _Built(solver=solver, nx=nx, ng=ng, N=N, defects=defects, grad_v=grad_v)
+
+
 @lru_cache(maxsize=32)
 def _build(
     model: ControlAffineModel,
@@ -266,40 +455,31 @@ def _build(
     ipopt: tuple[tuple[str, Any], ...],
     eps_key: float | None,
 ) -> _Built:
+    if isinstance(method, RK4):
+        return _build_rk4(model, N, method, ipopt, eps_key)
+    # CVODES: an MX graph around the integrator, mapped over the intervals.
     nx = model.nx
     b = ca.DM(np.asarray(model.b, dtype=float))
     f = model.casadi["f"]
-    sym = ca.SX if isinstance(method, RK4) else ca.MX
-    s = sym.sym("s")
-    zs = sym.sym("zs", nx, N + 1)
-    v = sym.sym("v", N)
-    z0 = sym.sym("z0", nx)
-    beta = sym.sym("beta")
-    eps = sym.sym("eps")
-    T_ref = sym.sym("T_ref")
-    D = sym.sym("D", nx)
-    rho = sym.sym("rho")
+    s = ca.MX.sym("s")
+    zs = ca.MX.sym("zs", nx, N + 1)
+    v = ca.MX.sym("v", N)
+    z0 = ca.MX.sym("z0", nx)
+    beta = ca.MX.sym("beta")
+    eps = ca.MX.sym("eps")
+    T_ref = ca.MX.sym("T_ref")
+    D = ca.MX.sym("D", nx)
+    rho = ca.MX.sym("rho")
     p = ca.vertcat(z0, beta, eps, T_ref, D, rho)
-    tf = T_ref * s
-    h = tf / N
+    h = T_ref * s / N
     Z = ca.diag(D) @ zs  # physical states, column k = node k
     U = beta * v
-
-    if isinstance(method, RK4):
-        Zk = Z[:, :N]
-        # One symbolic step per interval, called on the columns: stays one flat SX graph.
-        zk, uk, hk = ca.SX.sym("z", nx), ca.SX.sym("u"), ca.SX.sym("h")
-        step = ca.Function("F", [zk, uk, hk], [_rk4_step(f, b, zk, uk, hk, method.substeps)])
-        Fmap = step.map(N)
-        Znext = Fmap(Zk, U.T, ca.repmat(h, 1, N))
-    else:
-        zk, uk, hk = ca.SX.sym("z", nx), ca.SX.sym("u"), ca.SX.sym("h")
-        dae = {"x": zk, "p": ca.vertcat(uk, hk), "ode": hk * (f(zk) + b * uk)}
-        integ = ca.integrator(
-            "F", "cvodes", dae, 0.0, 1.0, {"abstol": method.abstol, "reltol": method.reltol}
-        )
-        Fmap = integ.map(N)
-        Znext = Fmap(x0=Z[:, :N], p=ca.vertcat(U.T, ca.repmat(h, 1, N)))["xf"]
+    zk, uk, hk = ca.SX.sym("z", nx), ca.SX.sym("u"), ca.SX.sym("h")
+    dae = {"x": zk, "p": ca.vertcat(uk, hk), "ode": hk * (f(zk) + b * uk)}
+    integ = ca.integrator(
+        "F", "cvodes", dae, 0.0, 1.0, {"abstol": method.abstol, "reltol": method.reltol}
+    )
+    Znext = integ.map(N)(x0=Z[:, :N], p=ca.vertcat(U.T, ca.repmat(h, 1, N)))["xf"]
     defect = Znext - Z[:, 1:]
     if eps_key is None:
         g0, g1 = _terminal_in_eps(model)
@@ -313,11 +493,11 @@ def _build(
     # regularised fallback (rho = 0 in the problem proper).
     J = s + rho * ca.sumsqr(v) / N
     opts: dict[str, Any] = {"ipopt": dict(ipopt), "print_time": False}
-    if isinstance(method, CVODES) and not method.exact_hessian:
+    if not method.exact_hessian:
         opts["ipopt"]["hessian_approximation"] = "limited-memory"
     solver = ca.nlpsol("ocp", "ipopt", {"x": w, "p": p, "f": J, "g": g}, opts)
     defects = ca.Function("defects", [w, p], [defect])
-    lam = sym.sym("lam_g", g.shape[0])
+    lam = ca.MX.sym("lam_g", g.shape[0])
     grad_v = ca.Function("grad_v", [w, p, lam], [ca.gradient(J + ca.dot(lam, g), v)])
     return _Built(solver=solver, nx=nx, ng=ng, N=N, defects=defects, grad_v=grad_v)
 
@@ -438,6 +618,7 @@ def _solve_once(
     mult: tuple[np.ndarray, np.ndarray] | None = None,
     tf_min: float = 0.0,
     fix: np.ndarray | None = None,
+    box: float | None = None,
 ) -> _Attempt:
     N, nx = built.N, built.nx
     beta = problem.beta
@@ -453,6 +634,10 @@ def _solve_once(
     # 0 < tf <= tf_max: a strictly positive floor keeps h = tf / N away from zero.
     lbx[0], ubx[0] = max(1e-6 * tf_max, tf_min) / T_ref, tf_max / T_ref
     lbx[-N:], ubx[-N:] = -1.0, 1.0
+    if box is not None:
+        # Trust box on the scaled states around the start (node 0 is pinned by z_0 = z0).
+        lbx[1 : 1 + nx * (N + 1)] = w0[1 : 1 + nx * (N + 1)] - box
+        ubx[1 : 1 + nx * (N + 1)] = w0[1 : 1 + nx * (N + 1)] + box
     if fix is not None:
         # Fixed switching structure: the intervals marked +-1 are held on that bound.
         held = fix != 0
@@ -755,11 +940,11 @@ def solve_min_time(
         return a if ok(a) else None
 
     def homotopy() -> _Attempt | None:
-        # J = tf / T_ref + rho mean(v^2) is smooth and strictly convex in the controls and
-        # converges from the feedback warm start; each stage seeds the next with its
-        # primal-dual point, down to rho = 0.
-        # First stage from the feedback warm start: rho = 0.1, and if IPOPT fails there
-        # (measured on 3 of 23 suite cases) the more strongly regularised rho = 1.
+        # J = tf / T_ref + rho mean(v^2) is smooth and strictly convex in the controls; the
+        # first stage starts from the feedback warm start, each later stage from the previous
+        # primal-dual point, down to rho = _RHOS[-1], then the fixed-structure stage.
+        # First stage: the weights of _RHO_START in turn (IPOPT from the feedback start fails
+        # on a few cases for any single weight, on different cases for different weights).
         prev: _Attempt | None = None
         for rho in _RHO_START:
             a = run(N, g_N, rho, "regularised-homotopy")
@@ -769,18 +954,27 @@ def solve_min_time(
                 break
         if prev is None:
             return None
-        for rho in [r for r in _RHOS if r < rho]:
-            a = run(N, g_N, rho, "regularised-homotopy", prev=prev)
+        # Continuation in rho; a failed step is retried from the previous stage's states and
+        # controls only (the primal-dual point can be too close to the bounds for a stage that
+        # moves far), then halved in log(rho), at most _BISECT times per step.
+        todo = [r for r in _RHOS if r < rho]
+        halvings = 0
+        while todo:
+            target = todo[0]
+            a = run(N, g_N, target, "regularised-homotopy", prev=prev)
             attempts.append(a)
             if not (a.ipopt_ok and a.feasible):
-                # The primal-dual warm start can be too close to the bounds for a stage
-                # that moves far: retry from the previous stage's states and controls only.
-                a = run(N, _Guess(prev.tf, prev.z, prev.u), rho, "regularised-homotopy")
+                a = run(N, _Guess(prev.tf, prev.z, prev.u), target, "regularised-homotopy")
                 attempts.append(a)
-            if not (a.ipopt_ok and a.feasible):
+            if a.ipopt_ok and a.feasible:
+                prev, rho = a, target
+                todo.pop(0)
+                halvings = 0
+                continue
+            if halvings >= _BISECT:
                 return None
-            prev = a
-        assert prev is not None
+            halvings += 1
+            todo.insert(0, math.sqrt(rho * target))
         return fixed_structure(prev, "regularised-homotopy")
 
     def fixed_structure(src: _Attempt, strategy: str) -> _Attempt | None:
