@@ -72,6 +72,77 @@ def test_double_integrator_cvodes_and_other_start() -> None:
     assert r2.success and abs(r2.tf - r.tf) < 1e-7
 
 
+# ------------------------------------------------------------------- derivative assembly
+def _reference_nlp(model, N: int, substeps: int, eps: float):
+    """The NLP of ``ocp._build`` written out as one SX graph (layout as documented there)."""
+    import casadi as ca
+
+    from acrobot_ocp.ocp import _rk4_step
+
+    nx = model.nx
+    f, b = model.casadi["f"], ca.DM(model.b)
+    s, zs, v = ca.SX.sym("s"), ca.SX.sym("zs", nx, N + 1), ca.SX.sym("v", N)
+    z0, beta, e, T_ref = ca.SX.sym("z0", nx), ca.SX.sym("beta"), ca.SX.sym("eps"), ca.SX.sym("T")
+    D, rho = ca.SX.sym("D", nx), ca.SX.sym("rho")
+    Z = ca.diag(D) @ zs
+    h = T_ref * s / N
+    rows = [(Z[:, 0] - z0) / D]
+    for k in range(N):
+        rows.append((_rk4_step(f, b, Z[:, k], beta * v[k], h, substeps) - Z[:, k + 1]) / D)
+    g = ca.vertcat(*rows, model.terminal_function(eps)(Z[:, N]))
+    w = ca.vertcat(s, ca.vec(zs), v)
+    p = ca.vertcat(z0, beta, e, T_ref, D, rho)
+    J = s + rho * ca.sumsqr(v) / N
+    lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.shape[0])
+    hess = ca.triu(ca.hessian(lam_f * J + ca.dot(lam_g, g), w)[0])
+    return ca.Function("ref", [w, p, lam_f, lam_g], [g, ca.jacobian(g, w), hess])
+
+
+@pytest.mark.parametrize("which", ["acrobot", "double_integrator"])
+def test_assembled_derivatives_match_casadi_ad(which: str) -> None:
+    """The per-interval Jacobian and Hessian blocks, mapped and assembled, equal CasADi's AD of
+    the whole NLP (random point, random multipliers; terminal with ng = 1 and ng = 2)."""
+    import casadi as ca
+
+    from acrobot_ocp.dynamics import make_acrobot
+    from acrobot_ocp.ocp import _build, _ipopt_options
+
+    # The substeps used elsewhere, so that the compiled blocks come from the disk cache.
+    model, substeps = (make_acrobot(), 4) if which == "acrobot" else (DoubleIntegrator(), 2)
+    N, eps = 7, 0.1
+    built = _build(model, N, RK4(substeps=substeps), _ipopt_options(1e-10, 10, 10.0), None)
+    ref = _reference_nlp(model, N, substeps, eps)
+    rng = np.random.default_rng(4)
+    nx = model.nx
+    w = rng.normal(size=1 + nx * (N + 1) + N)
+    w[0] = 0.9
+    p = np.concatenate([rng.normal(size=nx), [4.0, eps, 1.3], 1.0 + rng.random(nx), [0.3]])
+    lam_g = rng.normal(size=ref.size1_in(3))
+    g_ref, jac_ref, hess_ref = (np.array(ca.densify(x)) for x in ref(w, p, 0.7, lam_g))
+    g, jac = built.solver.get_function("nlp_jac_g")(w, p)
+    hess = built.solver.get_function("nlp_hess_l")(w, p, 0.7, lam_g)
+    assert np.allclose(np.array(g).ravel(), g_ref.ravel(), rtol=1e-12, atol=1e-12)
+    scale = np.max(np.abs(jac_ref))
+    assert np.max(np.abs(np.array(ca.densify(jac)) - jac_ref)) < 1e-12 * scale
+    scale = np.max(np.abs(hess_ref))
+    assert np.max(np.abs(np.array(ca.densify(hess)) - hess_ref)) < 1e-12 * scale
+    # Upper triangle only, as IPOPT is handed it.
+    assert np.all(np.tril(np.array(ca.densify(hess)), -1) == 0)
+
+
+def test_compiled_and_virtual_machine_agree() -> None:
+    """RK4(compiled=False) (CasADi's VM) gives the same solve as the compiled blocks."""
+    problem = Problem(DoubleIntegrator(), np.array([1.0, 0.0]), beta=1.0)
+    runs = [
+        solve_min_time(problem, None, N=40, method=RK4(substeps=2, compiled=c), tf_max=5.0)
+        for c in (True, False)
+    ]
+    assert all(r.success for r in runs)
+    assert runs[0].iterations == runs[1].iterations
+    assert abs(runs[0].tf - runs[1].tf) < 1e-12
+    assert np.allclose(runs[0].lam_nodes, runs[1].lam_nodes, atol=1e-9)
+
+
 # ---------------------------------------------------------------------------------- acrobot
 def _interior_nodes(r: OCPResult) -> np.ndarray:
     """Nodes away from switching: both neighbouring intervals (and theirs) on one bound."""
