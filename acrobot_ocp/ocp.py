@@ -85,9 +85,13 @@ _MAX_WALL = 60.0
 #: The strategies tried in turn until one converges (see :func:`solve_min_time`).
 _CHAIN = ("regularised-homotopy", "direct", "tf-continuation", "grid-continuation")
 #: Weights of the regularised homotopy (the problem proper, rho = 0, follows with the
-#: switching structure held), and the weights tried for its first, cold stage.
-_RHOS = (10.0, 1.0, 1e-1, 1e-2, 1e-3)
-_RHO_START = (1e-1, 1.0)
+#: switching structure held), and the weights tried in turn for its first, cold stage: IPOPT
+#: from the feedback start fails (iteration cap) on 15-40 % of the cases for any one weight,
+#: on different cases for different weights. Measured on the 23 suite cases plus 40 more
+#: random starts of the random20 distribution: the first two weights alone leave 9 of the 63
+#: to the other strategies (2 unsolved); all five, none.
+_RHOS = (30.0, 10.0, 1.0, 1e-1, 1e-2, 1e-3)
+_RHO_START = (1e-1, 1.0, 10.0, 30.0, 3.0)
 #: Halvings (in log rho) of a failed continuation step before the homotopy gives up.
 _BISECT = 2
 
@@ -618,7 +622,6 @@ def _solve_once(
     mult: tuple[np.ndarray, np.ndarray] | None = None,
     tf_min: float = 0.0,
     fix: np.ndarray | None = None,
-    box: float | None = None,
 ) -> _Attempt:
     N, nx = built.N, built.nx
     beta = problem.beta
@@ -634,10 +637,6 @@ def _solve_once(
     # 0 < tf <= tf_max: a strictly positive floor keeps h = tf / N away from zero.
     lbx[0], ubx[0] = max(1e-6 * tf_max, tf_min) / T_ref, tf_max / T_ref
     lbx[-N:], ubx[-N:] = -1.0, 1.0
-    if box is not None:
-        # Trust box on the scaled states around the start (node 0 is pinned by z_0 = z0).
-        lbx[1 : 1 + nx * (N + 1)] = w0[1 : 1 + nx * (N + 1)] - box
-        ubx[1 : 1 + nx * (N + 1)] = w0[1 : 1 + nx * (N + 1)] + box
     if fix is not None:
         # Fixed switching structure: the intervals marked +-1 are held on that bound.
         held = fix != 0
@@ -820,8 +819,10 @@ def solve_min_time(
     largest state magnitudes). Strategies, tried in turn until one converges (``strategies``):
 
     1. ``"regularised-homotopy"``: ``tf / T_ref + rho mean(v^2)`` from the warm start with
-       ``rho = 0.1`` (or ``1``), then ``rho = 1e-2, 1e-3``, each stage warm-started with the
-       previous primal-dual point; then ``rho = 0`` with the switching structure held
+       ``rho = 0.1`` (or, if IPOPT fails there, ``1``, ``10``, ``30``, ``3``), then the
+       weights of ``(30, 10, 1, 0.1, 1e-2, 1e-3)`` below it, each stage warm-started with the
+       previous primal-dual point (a failed step is halved in ``log rho``, at most twice);
+       then ``rho = 0`` with the switching structure held
        (saturated intervals fixed on their bound, tf and the intervals around switches
        free), freeing any held interval whose bound multiplier has the wrong sign, and a
        final polish of the full problem from that primal-dual point;
@@ -943,8 +944,7 @@ def solve_min_time(
         # J = tf / T_ref + rho mean(v^2) is smooth and strictly convex in the controls; the
         # first stage starts from the feedback warm start, each later stage from the previous
         # primal-dual point, down to rho = _RHOS[-1], then the fixed-structure stage.
-        # First stage: the weights of _RHO_START in turn (IPOPT from the feedback start fails
-        # on a few cases for any single weight, on different cases for different weights).
+        # First stage: the weights of _RHO_START in turn (see there).
         prev: _Attempt | None = None
         for rho in _RHO_START:
             a = run(N, g_N, rho, "regularised-homotopy")
