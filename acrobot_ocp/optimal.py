@@ -381,8 +381,9 @@ class SwitchingTimeSolution:
     hessian : numpy.ndarray, shape (m, m)
         Hessian of the Lagrangian in the durations (from the last Newton polish).
     status, success, message
-        Outcome (``"converged"``, IPOPT's status when not polished, ...), acceptance and an
-        account of the rounds.
+        Outcome (``"converged"``, IPOPT's status when not polished, ``"polish_<why>"`` when
+        the accurate Newton polish failed -- then ``success`` is false and the durations are
+        the search grid's), acceptance and an account of the rounds.
     """
 
     arc_controls: tuple[float, ...]
@@ -672,8 +673,34 @@ def solve_switching_times(
         )
         iterations += it
         notes.append(f"Newton polish {nstatus} in {it} iteration(s)")
+        if nstatus != "converged":
+            # The search grid's optimum can lie outside Newton's reach on the accurate grid
+            # (its tf error reaches ~1e-4 s on long arcs): optimise again on the accurate
+            # grid from there, then polish with the accurate Hessian.
+            radius = trust * (d_sol + 0.2 * d_sol.sum() / d_sol.size)
+            solver = _sto_solver(
+                problem.model,
+                float(problem.eps),
+                fine,
+                stages,
+                _ipopt_options(search_tol, max_iter),
+            )
+            sol = solver(
+                x0=d_sol, p=np.concatenate([problem.z0, controls]),
+                lbx=np.maximum(d_sol - radius, 0.0), ubx=d_sol + radius, lbg=0.0, ubg=0.0,
+            )  # fmt: skip
+            iterations += int(solver.stats().get("iter_count", 0))
+            d_re = np.array(sol["x"]).reshape(-1)
+            nu_re = np.array(sol["lam_g"]).reshape(-1)
+            d_new, nu_new, hess, it, _, _, nstatus = _kkt_newton(
+                problem, controls, d_re, nu_re, fine, stages, tol=tol
+            )
+            iterations += it
+            notes.append(f"re-solved on the accurate grid: Newton polish {nstatus}")
         if nstatus == "converged":
             d_sol, nu, steps, status = d_new, nu_new, fine, "converged"
+        else:
+            status = f"polish_{nstatus}"
     g, A, xs = _sto_gradient(problem, controls, d_sol, steps, stages)
     z_tf = xs[-1]
     resid = float(np.max(np.abs(g)))
@@ -1348,6 +1375,7 @@ def refine(
     verify_pmp: bool = True,
     neighbours: bool = True,
     max_rounds: int = 3,
+    explore_margin: float = 0.0,
 ) -> OptimalResult:
     """The true time-optimal solution: structure -> switching times -> indirect -> checks.
 
@@ -1502,20 +1530,31 @@ def refine(
         return min(optima.values(), key=lambda e: e["tf"]) if optima else None
 
     rng = np.random.default_rng(seed)
-    explored: set[str] = set()
+    explored: set[tuple[str, int]] = set()
     for _round in range(max_rounds):
-        # Greedy descent over structures: explore around the best optimum until none improves.
+        # Descent over structures: explore around the best unexplored optimum within the margin
+        # of the best one (a near-best optimum is often one move away from a better basin).
         best = best_entry()
-        if best is None or best["signature"] in explored:
+        if best is None:
             break
-        explored.add(best["signature"])
-        base_u, base_d = best["arc_controls"], best["durations"]
+        ranked = sorted(optima.items(), key=lambda kv: kv[1]["tf"])
+        todo = [
+            (key, e)
+            for key, e in ranked
+            if key not in explored and e["tf"] <= best["tf"] * (1.0 + explore_margin)
+        ]
+        if not todo:
+            break
+        key, base = todo[0]
+        explored.add(key)
+        base_u, base_d = base["arc_controls"], base["durations"]
+        name = f"{base['signature']} ({base['tf']:.4f} s)"
         if neighbours:
             for label, u, d in _neighbours(base_u, base_d):
-                run(f"{label} of {best['signature']}", u, d)
+                run(f"{label} of {name}", u, d)
         for j in range(n_starts):
             pert = np.asarray(base_d) * (1.0 + 0.2 * rng.standard_normal(len(base_d)))
-            run(f"perturbed #{j} of {best['signature']}", base_u, list(np.abs(pert)))
+            run(f"perturbed #{j} of {name}", base_u, list(np.abs(pert)))
     timed("search", t0)
 
     # ---- accurate solution of the best structure, indirect polish, checks (repair on failure)

@@ -138,6 +138,24 @@ def test_acrobot_two_arc_case_switching_time_vs_indirect():
     assert so["verdict"] == "strict_local_minimum" and so["min_eigenvalue"] > 0
 
 
+def test_coarse_search_grid_still_gives_the_accurate_optimum():
+    """Table I case 2 from durations near its optimum, with a coarse search grid (0.05 s).
+
+    The search grid's optimum sits 1.8e-4 s below the accurate one, too far for Newton with
+    the search grid's Hessian. The solver must re-solve on the accurate grid and return the
+    accurate optimum (4.4107167842 s), never the search grid's tf flagged as a success.
+    """
+    problem = load_problem("table1_case2.toml")
+    controls = [4.0, -4.0, 4.0, -4.0, 4.0, -4.0]
+    durations = [0.3064, 0.8178, 1.0413, 0.936, 0.9216, 0.3874]
+    sto = solve_switching_times(problem, controls, durations, h_search=0.05)
+    assert sto.success and sto.status == "converged", sto.message
+    assert sto.tf == pytest.approx(4.4107167842, abs=1e-9)
+    assert sto.kkt_residual <= 1e-10 and sto.terminal_residual <= 1e-10
+    coarse = solve_switching_times(problem, controls, durations, h_search=0.05, polish=False)
+    assert abs(coarse.tf - sto.tf) > 1e-5  # the situation the test is about
+
+
 @pytest.fixture(scope="module")
 def table1():
     from acrobot_ocp.ocp import solve_min_time
