@@ -1374,8 +1374,8 @@ def refine(
     check_doubling: bool = True,
     verify_pmp: bool = True,
     neighbours: bool = True,
-    max_rounds: int = 3,
-    explore_margin: float = 0.0,
+    max_rounds: int | None = None,
+    explore_margin: float | None = None,
 ) -> OptimalResult:
     """The true time-optimal solution: structure -> switching times -> indirect -> checks.
 
@@ -1383,7 +1383,7 @@ def refine(
     ----------
     problem : Problem
         Its ``[optimal]`` table may set ``seed``, ``n_starts``, ``N_list``, ``tol``,
-        ``max_arcs``; explicit arguments win.
+        ``max_arcs``, ``max_rounds``, ``explore_margin``; explicit arguments win.
     direct : OCPResult, optional
         A direct solution; its structure (:func:`~acrobot_ocp.structure.detect_structure`) is
         a start of the search and its ``tf`` an upper reference.
@@ -1410,8 +1410,13 @@ def refine(
     neighbours : bool
         Try the structures with one or two arcs more or fewer.
     max_rounds : int
-        Rounds of the structure search: each explores the neighbours (and perturbations) of
-        the best optimum so far; it stops when the best structure was explored already.
+        Rounds of the structure search (default 3): each explores the neighbours (and
+        perturbations) of one local optimum; it stops when no optimum is left to explore.
+    explore_margin : float
+        Which optima are explored: the best unexplored one with ``tf <= (1 + margin) tf_best``
+        (default 0: only the best, a greedy descent). A margin of 0.05 with 6 rounds found
+        better optima on 3 of the 20 cases of ``problems/random20.toml`` (up to 3.6 % faster)
+        at about four times the search cost.
 
     Returns
     -------
@@ -1424,8 +1429,14 @@ def refine(
     N_list = tuple(_setting(problem, "N_list", N_list, ()))
     tol = float(_setting(problem, "tol", tol, 1e-12))
     max_arcs = int(_setting(problem, "max_arcs", max_arcs, 40))
+    max_rounds = int(_setting(problem, "max_rounds", max_rounds, 3))
+    explore_margin = float(_setting(problem, "explore_margin", explore_margin, 0.0))
     if n_starts < 0 or max_arcs < 1:
         raise ValueError(f"n_starts must be >= 0 and max_arcs >= 1, got {n_starts}, {max_arcs}")
+    if max_rounds < 0 or not (math.isfinite(explore_margin) and explore_margin >= 0.0):
+        raise ValueError(
+            f"max_rounds and explore_margin must be >= 0, got {max_rounds}, {explore_margin}"
+        )
     from .structure import detect_structure, structure_from_trajectory
 
     times: dict[str, float] = {}

@@ -56,7 +56,9 @@ SETTINGS_KEYS: dict[str, frozenset[str]] = {
     "direct": frozenset(
         {"N", "substeps", "integrator", "tf_max", "max_iter", "tol", "warm_start", "fallback"}
     ),
-    "optimal": frozenset({"seed", "n_starts", "N_list", "tol", "max_arcs"}),
+    "optimal": frozenset(
+        {"seed", "n_starts", "N_list", "tol", "max_arcs", "max_rounds", "explore_margin"}
+    ),
 }
 
 #: Top-level keys of a problem file.

@@ -112,6 +112,10 @@ def test_invalid_input():
         solve_switching_times(_di(), [1.0, -1.0], [1.0])
     with pytest.raises(ValueError, match="n_starts"):
         refine(_di(), n_starts=-1)
+    with pytest.raises(ValueError, match="explore_margin"):
+        refine(_di(), explore_margin=float("nan"))
+    with pytest.raises(ValueError, match="max_rounds"):
+        refine(_di(), max_rounds=-1)
 
 
 # ---------------------------------------------------------------------------- the acrobot
