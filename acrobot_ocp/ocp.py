@@ -10,9 +10,13 @@ the plain solve, a horizon continuation and a grid continuation as fallbacks), a
 multipliers of the continuity constraints into costate estimates in the convention of the
 design (``H = lam^T (f + b u) = -1``, ``u = -beta sign(lam4)``, ``lam(tf) = nu grad S``).
 
-The NLP is built once per (model, N, method, options) as a symbolic SX graph with an exact
-Hessian and cached; ``z0``, ``beta``, ``eps`` and the scalings are NLP parameters and ``tf_max``
-is a bound passed at call time, so one built solver serves every problem of a suite.
+The NLP is built once per (model, N, method, options) and cached; ``z0``, ``beta``, ``eps``
+and the scalings are NLP parameters and ``tf_max`` is a bound passed at call time, so one
+built solver serves every problem of a suite. With RK4 its exact derivatives are assembled
+from blocks of one interval (the step, its Jacobian, the Hessian of ``mu^T step``: small SX
+functions compiled to C once per model and cached on disk, evaluated over the intervals with
+``map``) rather than by differentiating the whole expanded NLP, which made the first build
+take seconds and each IPOPT iteration several times longer.
 """
 
 from __future__ import annotations
@@ -132,9 +136,12 @@ class OCPResult:
     iterations : int
         IPOPT iterations summed over all attempts.
     solve_time : float
-        Wall time of all attempts, s (the NLP construction is cached and not included).
+        Wall time of the call, s: all attempts, and building the NLP where it was not cached
+        yet (the first call per model, N, method and options in a process; see
+        ``stats["build_time"]``).
     stats : dict
-        ``tf_max``, ``tf_guess``, ``max_defect``, ``terminal_residual``, ``attempts`` (one
+        ``tf_max``, ``tf_guess``, ``max_defect``, ``terminal_residual``, ``build_time`` (s
+        spent building NLP solvers in this call, 0 when all were cached), ``attempts`` (one
         entry per IPOPT call: strategy, N, status, iterations, time, tf).
     strategy : str
         What produced the result: ``"regularised-homotopy"``, ``"direct"``,
@@ -880,6 +887,14 @@ def solve_min_time(
             return _constant_guess(problem, n, tf_max)
         return _guess_from(source, problem, n)
 
+    build_time = [0.0]
+
+    def build(n: int, opts: tuple[tuple[str, Any], ...]) -> _Built:
+        t0 = time.perf_counter()
+        built = _build(problem.model, n, method, opts, eps_key)
+        build_time[0] += time.perf_counter() - t0
+        return built
+
     def run(
         n: int,
         g: _Guess,
@@ -894,14 +909,14 @@ def solve_min_time(
         if prev is not None:
             # Next stage of a homotopy on the same grid: the previous primal-dual point in the
             # previous scaling, so that its multipliers carry over unchanged.
-            built = _build(problem.model, n, method, ipopt_warm, eps_key)
+            built = build(n, ipopt_warm)
             g = _Guess(prev.tf, prev.z, prev.u)
             return _solve_once(
                 built, problem, g, tf_max=cap, scale=prev.scale, rho=rho, strategy=strategy,
                 feas_tol=feas_tol, T_ref=prev.T_ref, mult=(prev.raw[1], prev.raw[2]),
                 tf_min=floor,
             )  # fmt: skip
-        built = _build(problem.model, n, method, ipopt, eps_key)
+        built = build(n, ipopt)
         return _solve_once(
             built, problem, g, tf_max=cap, scale=_state_scale(g, problem), rho=rho,
             strategy=strategy, feas_tol=feas_tol, tf_min=floor, fix=fix,
@@ -1090,6 +1105,7 @@ def solve_min_time(
             "tf_guess": g_N.tf,
             "max_defect": chosen.max_defect,
             "terminal_residual": chosen.terminal,
+            "build_time": build_time[0],
             "method": repr(method),
             "attempts": [a.summary() for a in attempts],
         },

@@ -3,20 +3,31 @@
 For every case of Table I and of ``problems/random20.toml``, in the same process:
 
 (a) :func:`acrobot_ocp.ocp.solve_min_time` warm-started from the feedback trajectory
-    (the wall time of the feedback simulation is listed separately and included in the ratio);
+    (the wall time of the feedback simulation is listed separately and included in the ratio),
+    ``REPEATS`` times: the first run and the median of the runs are listed;
 (b) the textbook formulation: ``Opti`` with free ``T`` by time scaling, the same RK4 (same
     substeps), the same ``N`` and IPOPT tolerance, a constant initial guess (``z = z0`` at
-    every node, ``u = 0``, ``T`` = the feedback time) and capped iterations so that it ends.
+    every node, ``u = 0``, ``T`` = the feedback time) and capped iterations so that it ends;
+    run once per case (it takes seconds to a minute).
 
-Prints iterations, wall time, ``tf`` and success per case, and the median time ratio.
-``python benchmarks/bench_ocp.py --quick`` runs Table I only.
+Also the first call in a fresh process (``python -c``: import, model, simulation, then the
+timed first ``solve_min_time``, which builds the NLP), with the compiled per-interval blocks
+in the disk cache (warm) and with an empty cache directory (cold: includes compiling them).
+
+Prints iterations, wall time, ``tf`` and success per case, the median wall time, the median
+time ratio and the load average before and after. ``python benchmarks/bench_ocp.py --quick``
+runs Table I only.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from typing import Any
 
@@ -36,6 +47,47 @@ N = 100
 TOL = 1e-10
 TEXTBOOK_MAX_ITER = 300
 TEXTBOOK_MAX_WALL = 60.0
+REPEATS = 3
+
+_FRESH = """
+import json, time
+t0 = time.perf_counter()
+from acrobot_ocp.ocp import RK4, solve_min_time
+from acrobot_ocp.problem import load_suite
+from acrobot_ocp.simulate import simulate
+problem = load_suite("table1.toml")[0]
+t1 = time.perf_counter()
+traj = simulate(problem, balance=False)
+t2 = time.perf_counter()
+first = solve_min_time(problem, traj, N={N}, method=RK4(substeps={substeps}))
+t3 = time.perf_counter()
+again = solve_min_time(problem, traj, N={N}, method=RK4(substeps={substeps}))
+t4 = time.perf_counter()
+print(json.dumps({{"setup": t1 - t0, "sim": t2 - t1, "first": t3 - t2, "again": t4 - t3,
+                  "build": first.stats["build_time"], "name": problem.name,
+                  "success": bool(first.success)}}))
+"""
+
+
+def fresh_process(substeps: int, *, cold: bool) -> dict[str, Any]:
+    """Time the first solve in a new Python process (cold: an empty compiled-code cache)."""
+    env = dict(os.environ)
+    with tempfile.TemporaryDirectory() as tmp:
+        if cold:
+            env["ACROBOT_OCP_CACHE"] = tmp
+        out = subprocess.run(
+            [sys.executable, "-c", _FRESH.format(N=N, substeps=substeps)],
+            capture_output=True,
+            text=True,
+            check=True,
+            env=env,
+        )
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def load() -> str:
+    """The 1-minute load average (another engineer may be using the cores)."""
+    return f"{os.getloadavg()[0]:.2f}"
 
 
 def textbook(problem: Problem, tf_guess: float, *, substeps: int) -> dict[str, Any]:
@@ -90,34 +142,42 @@ def textbook(problem: Problem, tf_guess: float, *, substeps: int) -> dict[str, A
 
 
 def main(quick: bool = False) -> str:
+    load_start = load()
     problems = load_suite("table1.toml")
     if not quick:
         problems += load_suite("random20.toml")
     method = RK4(substeps=4)
-    # Build (and cache) the solver once, outside the timings: it is reused by every case.
+    fresh_warm = fresh_process(method.substeps, cold=False)
+    fresh_cold = fresh_process(method.substeps, cold=True)
+    # In this process: the first call builds (and caches) the solver reused by every case.
     start = time.perf_counter()
     warm = problems[0]
-    solve_min_time(warm, simulate(warm, balance=False), N=N, method=method)
+    first = solve_min_time(warm, simulate(warm, balance=False), N=N, method=method)
     first_call = time.perf_counter() - start
 
     rows = []
     ratios = []
     ours_times = []
+    iterations = []
     ok_ours = ok_book = 0
     for problem in problems:
         t0 = time.perf_counter()
         traj = simulate(problem, balance=False)
         t_sim = time.perf_counter() - t0
-        r = solve_min_time(problem, traj, N=N, method=method, tol=TOL)
+        runs = [solve_min_time(problem, traj, N=N, method=method, tol=TOL) for _ in range(REPEATS)]
+        r = runs[0]
+        solve = statistics.median(x.solve_time for x in runs)
         book = textbook(problem, traj.tf, substeps=method.substeps)
-        ours = t_sim + r.solve_time
+        ours = t_sim + solve
         ours_times.append(ours)
+        iterations.append(r.iterations)
         ratios.append(book["time"] / ours)
         ok_ours += r.success
         ok_book += book["success"]
         print(
-            f"{problem.name}: ours {r.success} {r.iterations} it {ours:.2f} s tf {r.tf:.6f}; "
-            f"textbook {book['status']} {book['iterations']} it {book['time']:.2f} s",
+            f"{problem.name}: ours {r.success} {r.iterations} it {ours:.3f} s tf {r.tf:.6f}; "
+            f"textbook {book['status']} {book['iterations']} it {book['time']:.2f} s "
+            f"(load {load()})",
             file=sys.stderr,
             flush=True,
         )
@@ -129,9 +189,11 @@ def main(quick: bool = False) -> str:
                 100 * (traj.tf - r.tf) / traj.tf,
                 r.success,
                 r.strategy,
+                len(r.stats["attempts"]),
                 r.iterations,
                 t_sim,
                 r.solve_time,
+                solve,
                 book["success"],
                 book["iterations"],
                 book["time"],
@@ -146,9 +208,11 @@ def main(quick: bool = False) -> str:
         "gap %",
         "ok",
         "strategy",
+        "IPOPT calls",
         "iter",
         "sim (s)",
-        "solve (s)",
+        "solve, 1st run (s)",
+        f"solve, median of {REPEATS} (s)",
         "textbook ok",
         "textbook iter",
         "textbook (s)",
@@ -159,15 +223,25 @@ def main(quick: bool = False) -> str:
         f"# Direct minimum-time OCP, N = {N}, RK4({method.substeps}), tol {TOL:g}",
         "",
         machine_header(),
+        f"Load average (1 min): {load_start} at the start, {load()} at the end.",
         "",
-        f"First call (builds and caches the NLP, then solves {warm.name}): {first_call:.2f} s.",
+        "First call in a fresh process (import + model: "
+        f"{fresh_warm['setup']:.2f} s, simulation {fresh_warm['sim']:.2f} s, then "
+        f"{fresh_warm['name']}): first solve {fresh_warm['first']:.2f} s (building the NLP "
+        f"{fresh_warm['build']:.2f} s of it) with the compiled blocks in the disk cache, "
+        f"{fresh_cold['first']:.2f} s (building {fresh_cold['build']:.2f} s) with an empty "
+        f"cache (compiles them); the same solve again in that process: "
+        f"{fresh_warm['again']:.2f} s.",
+        f"First call in this process (builds the NLP, solves {warm.name}): {first_call:.2f} s, "
+        f"of which building {first.stats['build_time']:.2f} s.",
         f"Textbook: CasADi Opti, constant guess, max_iter {TEXTBOOK_MAX_ITER}, "
         f"max_wall_time {TEXTBOOK_MAX_WALL:g} s (its time includes building its NLP).",
         "",
         markdown_table(rows, headers),
         "",
         f"success: this solver {ok_ours}/{len(problems)}, textbook {ok_book}/{len(problems)}",
-        f"median wall time (simulation + solve): {statistics.median(ours_times):.3f} s",
+        f"median IPOPT iterations (all attempts of a case): {statistics.median(iterations):g}",
+        f"median wall time (simulation + median solve): {statistics.median(ours_times):.3f} s",
         f"median time ratio textbook / this solver: {statistics.median(ratios):.1f}x",
     ]
     return "\n".join(lines)
