@@ -90,7 +90,7 @@ _MAX_WALL = 60.0
 _CHAIN = ("regularised-homotopy", "direct", "tf-continuation", "grid-continuation")
 #: Weights of the regularised homotopy (the problem proper, rho = 0, follows with the
 #: switching structure held), and the weights tried in turn for its first, cold stage: IPOPT
-#: from the feedback start fails (iteration cap) on 15-40 % of the cases for any one weight,
+#: from the feedback start fails (iteration cap) on 20-40 % of the cases for any one weight,
 #: on different cases for different weights. Measured on the 23 suite cases plus 40 more
 #: random starts of the random20 distribution: the first two weights alone leave 9 of the 63
 #: to the other strategies (2 unsolved); all five, none.

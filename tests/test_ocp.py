@@ -287,3 +287,26 @@ def test_random20_all_converge() -> None:
         assert r.tf <= traj.tf
         assert abs(problem.S(r.z_nodes[-1])) < 1e-8 and r.stats["max_defect"] < 1e-8
         assert r.bang_fraction >= 0.95, (problem.name, r.bang_fraction)
+
+
+@pytest.mark.heavy
+def test_hard_random_starts_solved_by_the_homotopy() -> None:
+    """Starts of the random20 distribution (another seed) on which IPOPT fails from the feedback
+    start at rho = 0.1 and at rho = 1: the further first-stage weights (10, 30, 3) solve them
+    (before they were left to the direct/grid/tf fallbacks, two unsolved: indices 13, 27)."""
+    import math
+
+    from acrobot_ocp.dynamics import make_acrobot
+    from acrobot_ocp.simulate import simulate
+
+    rng = np.random.default_rng(12345)
+    angles = np.array([math.pi, 0.0]) + rng.uniform(-0.5, 0.5, size=(40, 2))
+    momenta = rng.uniform(-1.0, 1.0, size=(40, 2))
+    model = make_acrobot()
+    for i in (0, 13, 20, 27):
+        problem = Problem(model, np.r_[angles[i], momenta[i]], beta=4.0, eps=0.1, delta=0.01)
+        traj = simulate(problem, balance=False)
+        r = solve_min_time(problem, traj, N=100)
+        assert r.success and r.strategy == "regularised-homotopy", (i, r.message)
+        assert r.tf <= traj.tf and r.stats["max_defect"] < 1e-8
+        assert abs(problem.S(r.z_nodes[-1])) < 1e-8 and r.bang_fraction >= 0.95, i
