@@ -441,6 +441,8 @@ def _build_rk4(
     opts: dict[str, Any] = {
         "ipopt": dict(ipopt),
         "print_time": False,
+        # A trial point where the flow overflows is NaN; IPOPT backtracks from it. Not news.
+        "show_eval_warnings": False,
         "jac_g": ca.Function("nlp_jac_g", [w, p], [g, jac_g], ["x", "p"], ["g", "jac_g_x"]),
         "hess_lag": ca.Function(
             "nlp_hess_l",
@@ -503,7 +505,7 @@ def _build(
     # Objective tf / T_ref (order one), plus the homotopy term rho * mean(v^2) of the
     # regularised fallback (rho = 0 in the problem proper).
     J = s + rho * ca.sumsqr(v) / N
-    opts: dict[str, Any] = {"ipopt": dict(ipopt), "print_time": False}
+    opts: dict[str, Any] = {"ipopt": dict(ipopt), "print_time": False, "show_eval_warnings": False}
     if not method.exact_hessian:
         opts["ipopt"]["hessian_approximation"] = "limited-memory"
     solver = ca.nlpsol("ocp", "ipopt", {"x": w, "p": p, "f": J, "g": g}, opts)

@@ -329,7 +329,8 @@ def _sto_solver(
     for k, n in enumerate(steps):
         z = _arc_derivatives(model, n, stages).flow(z, d[k], p[nx + k])
     nlp = {"x": d, "p": p, "f": ca.sum1(d), "g": g_fun(z)}
-    return ca.nlpsol("sto", "ipopt", nlp, {"ipopt": dict(ipopt), "print_time": False})
+    opts = {"ipopt": dict(ipopt), "print_time": False, "show_eval_warnings": False}
+    return ca.nlpsol("sto", "ipopt", nlp, opts)
 
 
 def _ipopt_options(tol: float, max_iter: int) -> tuple:
