@@ -12,13 +12,16 @@ Three back ends are produced from the same sympy expressions:
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
+import sys
 import tempfile
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -187,28 +190,34 @@ def compile_functions(
     Parameters
     ----------
     functions : dict of str to casadi.Function
-        The functions to compile (their serialisation, which contains the numeric
-        parameters, is the cache key together with the CasADi version).
+        The functions to compile. The cache key hashes their serialisation (which contains
+        the numeric parameters), the CasADi version, the compiler, its optimisation flag and
+        the platform.
     directory : Path, optional
         Cache directory; default :func:`cache_dir`.
     tag : str
         Prefix of the library name.
     optimization : str
-        The compiler's optimisation flag (``-O1`` compiles large generated files several
-        times faster than ``-O2`` at nearly the same speed).
+        The compiler's optimisation flag (``-O1`` compiles the large generated files of the
+        integrators about 1.3x faster than ``-O2``, at the same run time).
 
     Returns
     -------
     dict of str to casadi.Function or None
         External functions with the same names, or ``None`` (with a warning) when no C
-        compiler is available or compilation fails — callers then use the Python back ends.
+        compiler is available, compilation fails or the library cannot be loaded — callers
+        then use their uncompiled functions (CasADi's virtual machine, the Python back ends).
     """
     cc = _compiler()
     if cc is None:
         warnings.warn("no C compiler found: using the pure-Python back ends", stacklevel=2)
         return None
     directory = Path(directory) if directory is not None else cache_dir()
-    digest = hashlib.sha256((ca.__version__ + optimization).encode())
+    # Everything that changes the library: the code (serialised functions, with the numeric
+    # parameters), the generator, the compiler and its flags, the machine.
+    digest = hashlib.sha256(
+        "|".join((ca.__version__, optimization, cc, platform.machine(), sys.platform)).encode()
+    )
     for name in sorted(functions):
         digest.update(name.encode())
         digest.update(functions[name].serialize().encode())
@@ -216,36 +225,62 @@ def compile_functions(
     lib = directory / f"{tag}_{key}.so"
     if not lib.exists():
         directory.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=directory) as tmp:
-            gen = ca.CodeGenerator(f"{tag}_{key}.c", {"with_header": False})
-            for name in sorted(functions):
-                gen.add(functions[name])
-            gen.generate(tmp + os.sep)
-            tmp_lib = Path(tmp) / lib.name
-            result = subprocess.run(
-                [
-                    cc,
-                    optimization,
-                    "-fPIC",
-                    "-shared",
-                    str(Path(tmp) / f"{tag}_{key}.c"),
-                    "-o",
-                    str(tmp_lib),
-                ],
-                capture_output=True,
-                text=True,
-                check=False,
-            )
-            if result.returncode != 0:
-                warnings.warn(
-                    f"C compilation failed ({cc}): {result.stderr.strip()[:200]}; "
-                    "using the pure-Python back ends",
-                    stacklevel=2,
-                )
+        # One compiler per library at a time: the workers of a process pool starting on an
+        # empty cache wait for the first one instead of all compiling the same file.
+        with _file_lock(directory / f"{tag}_{key}.lock"):
+            if not lib.exists() and not _build(functions, cc, optimization, directory, lib):
                 return None
-            # Atomic: parallel workers compiling the same model must not see a half-written file.
-            os.replace(tmp_lib, lib)
-    return {name: ca.external(name, str(lib)) for name in functions}
+    try:
+        return {name: ca.external(name, str(lib)) for name in functions}
+    except RuntimeError as exc:  # a damaged or foreign library in the cache
+        warnings.warn(
+            f"cannot load {lib} ({str(exc).strip()[:120]}); using the CasADi virtual machine",
+            stacklevel=2,
+        )
+        return None
+
+
+@contextlib.contextmanager
+def _file_lock(path: Path) -> Iterator[None]:
+    try:
+        import fcntl
+    except ImportError:  # no advisory locks (Windows): parallel compiles stay correct, just slower
+        yield
+        return
+    with open(path, "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def _build(
+    functions: dict[str, ca.Function], cc: str, optimization: str, directory: Path, lib: Path
+) -> bool:
+    with tempfile.TemporaryDirectory(dir=directory) as tmp:
+        source = Path(tmp) / f"{lib.stem}.c"
+        gen = ca.CodeGenerator(source.name, {"with_header": False})
+        for name in sorted(functions):
+            gen.add(functions[name])
+        gen.generate(tmp + os.sep)
+        tmp_lib = Path(tmp) / lib.name
+        result = subprocess.run(
+            [cc, optimization, "-fPIC", "-shared", str(source), "-o", str(tmp_lib)],
+            capture_output=True,
+            text=True,
+            check=False,
+        )
+        if result.returncode != 0:
+            warnings.warn(
+                f"C compilation failed ({cc}): {result.stderr.strip()[:200]}; "
+                "using the CasADi virtual machine",
+                stacklevel=3,
+            )
+            return False
+        # Atomic: a process that did not take the lock must not see a half-written file.
+        os.replace(tmp_lib, lib)
+    return True
 
 
 def generate(params: AcrobotParams, *, compiled: bool = False) -> ModelFunctions:

@@ -57,7 +57,7 @@ __all__ = [
 
 #: Default step-size bound of the accurate integration, s (tf moves < 1e-10 when halved).
 H_FINE = 0.005
-#: Step-size bound of the search phase (multi-start candidates), s; tf to ~1e-7 there.
+#: Step-size bound of the search phase (multi-start candidates), s; states to ~1e-6 there.
 H_COARSE = 0.03
 #: Default number of stages of the extrapolation (order 2 * stages).
 STAGES = 6
@@ -231,7 +231,7 @@ def _arc_states(
     """The state at the start of every arc and at ``tf`` (``m + 1`` vectors)."""
     xs = [np.asarray(problem.z0, dtype=float)]
     for k, n in enumerate(steps):
-        flow = _arc_derivatives(problem.model, n, stages).flow
+        flow = _arc_flow(problem.model, n, False, stages)
         xs.append(np.array(flow(xs[-1], d[k], controls[k])).reshape(-1))
     return xs
 
@@ -327,7 +327,7 @@ def _sto_solver(
     p = ca.MX.sym("p", nx + len(steps))  # z0, arc controls
     z = p[:nx]
     for k, n in enumerate(steps):
-        z = _arc_derivatives(model, n, stages).flow(z, d[k], p[nx + k])
+        z = _arc_flow(model, n, False, stages)(z, d[k], p[nx + k])
     nlp = {"x": d, "p": p, "f": ca.sum1(d), "g": g_fun(z)}
     opts = {"ipopt": dict(ipopt), "print_time": False, "show_eval_warnings": False}
     return ca.nlpsol("sto", "ipopt", nlp, opts)
@@ -483,8 +483,8 @@ def _kkt_newton(
 
     ``F = (1 + (dg/dd)^T nu, g) = 0`` with the matrix ``[[H, A^T], [A, 0]]``; the Hessian
     ``H`` is evaluated once (on ``hess_steps``, which may be coarser: near the solution a
-    Hessian accurate to 1e-6 still gives a contraction factor ~1e-6), the gradient ``A`` and
-    ``g`` at every iterate with the accurate ``steps``.
+    Hessian with a relative error e gives a contraction factor ~e, and e ~ 2e-4 on the default
+    search grid), the gradient ``A`` and ``g`` at every iterate with the accurate ``steps``.
 
     Returns ``d, nu, H, iterations, max|g|, max|stationarity|, status``.
     """
@@ -675,9 +675,15 @@ def solve_switching_times(
         iterations += it
         notes.append(f"Newton polish {nstatus} in {it} iteration(s)")
         if nstatus != "converged":
-            # The search grid's optimum can lie outside Newton's reach on the accurate grid
-            # (its tf error reaches ~1e-4 s on long arcs): optimise again on the accurate
-            # grid from there, then polish with the accurate Hessian.
+            # The search grid's optimum can lie outside the chord iteration's reach (its tf
+            # error reaches ~1e-4 s on long arcs): Newton again with the accurate Hessian from
+            # the chord's last iterate, then, failing that, IPOPT on the accurate grid + Newton.
+            d_new, nu_new, hess, it, _, _, nstatus = _kkt_newton(
+                problem, controls, d_new, nu_new, fine, stages, tol=tol
+            )
+            iterations += it
+            notes.append(f"Newton with the accurate Hessian {nstatus} in {it} iteration(s)")
+        if nstatus != "converged":
             radius = trust * (d_sol + 0.2 * d_sol.sum() / d_sol.size)
             solver = _sto_solver(
                 problem.model,
@@ -690,18 +696,23 @@ def solve_switching_times(
                 x0=d_sol, p=np.concatenate([problem.z0, controls]),
                 lbx=np.maximum(d_sol - radius, 0.0), ubx=d_sol + radius, lbg=0.0, ubg=0.0,
             )  # fmt: skip
+            re_status = str(solver.stats().get("return_status", "unknown"))
             iterations += int(solver.stats().get("iter_count", 0))
-            d_re = np.array(sol["x"]).reshape(-1)
-            nu_re = np.array(sol["lam_g"]).reshape(-1)
             d_new, nu_new, hess, it, _, _, nstatus = _kkt_newton(
-                problem, controls, d_re, nu_re, fine, stages, tol=tol
+                problem,
+                controls,
+                np.array(sol["x"]).reshape(-1),
+                np.array(sol["lam_g"]).reshape(-1),
+                fine,
+                stages,
+                tol=tol,
             )
             iterations += it
-            notes.append(f"re-solved on the accurate grid: Newton polish {nstatus}")
+            notes.append(f"re-solved on the accurate grid ({re_status}): Newton {nstatus}")
         if nstatus == "converged":
             d_sol, nu, steps, status = d_new, nu_new, fine, "converged"
         else:
-            status = f"polish_{nstatus}"
+            status, hess = f"polish_{nstatus}", None
     g, A, xs = _sto_gradient(problem, controls, d_sol, steps, stages)
     z_tf = xs[-1]
     resid = float(np.max(np.abs(g)))
@@ -1064,7 +1075,7 @@ def second_order_check(
     traj: OptimalTrajectory,
     *,
     stages: int = STAGES,
-    h_hessian: float = H_COARSE,
+    h_hessian: float | None = None,
     eig_tol: float = 1e-9,
 ) -> dict[str, Any]:
     """Sufficient second-order conditions of a bang-bang extremal.
@@ -1076,6 +1087,8 @@ def second_order_check(
         The switching-time solution (durations and multiplier ``nu``).
     traj : OptimalTrajectory
         Dense state/costate of the extremal (checks of the switching function).
+    h_hessian : float, optional
+        Step bound of the grid of the Hessian (default: the solution's own steps, exact).
     eig_tol : float
         Eigenvalues of the reduced Hessian within ``eig_tol`` (relative to its largest
         magnitude) of zero make the verdict inconclusive.
@@ -1106,9 +1119,9 @@ def second_order_check(
     controls = np.asarray(sto.arc_controls, dtype=float)
     m = controls.size
     nx = model_nx(problem)
-    # The Hessian on the search grid: its error (~1e-7 relative) is far below any eigenvalue
-    # that decides the verdict, at a quarter of the cost of the accurate grid.
-    h_steps = _steps_for(sto.durations, max(h_hessian, sto.h_max))
+    # The exact Hessian of the discrete problem that was solved (on the search grid it is off
+    # by ~2e-4 relative; the verdict should not rest on that).
+    h_steps = sto.steps if h_hessian is None else _steps_for(sto.durations, h_hessian)
     Hm = _sto_hessian(problem, list(controls), sto.durations, sto.nu, h_steps, stages)
     A = _sto_gradient(problem, list(controls), sto.durations, sto.steps, stages)[1]
     # Tangent space of the terminal constraint: null space of dg/dd by SVD.
@@ -1430,7 +1443,10 @@ def refine(
     N_list = tuple(_setting(problem, "N_list", N_list, ()))
     tol = float(_setting(problem, "tol", tol, 1e-12))
     max_arcs = int(_setting(problem, "max_arcs", max_arcs, 40))
-    max_rounds = int(_setting(problem, "max_rounds", max_rounds, 3))
+    rounds = _setting(problem, "max_rounds", max_rounds, 3)
+    if isinstance(rounds, bool) or not float(rounds).is_integer():
+        raise ValueError(f"max_rounds must be an integer, got {rounds!r}")
+    max_rounds = int(rounds)
     explore_margin = float(_setting(problem, "explore_margin", explore_margin, 0.0))
     if n_starts < 0 or max_arcs < 1:
         raise ValueError(f"n_starts must be >= 0 and max_arcs >= 1, got {n_starts}, {max_arcs}")

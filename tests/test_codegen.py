@@ -142,6 +142,15 @@ def test_failing_compiler_falls_back_with_a_warning(tmp_path, monkeypatch):
     assert not list(tmp_path.glob("*.so"))
 
 
+def test_damaged_cached_library_falls_back_with_a_warning(tmp_path):
+    funcs = generate(load_model())
+    assert compile_functions({"f": funcs.casadi["f"]}, directory=tmp_path, tag="d") is not None
+    (lib,) = tmp_path.glob("d_*.so")
+    lib.write_bytes(b"not a shared library")
+    with pytest.warns(UserWarning, match="cannot load"):
+        assert compile_functions({"f": funcs.casadi["f"]}, directory=tmp_path, tag="d") is None
+
+
 def test_cache_dir_from_environment(tmp_path, monkeypatch):
     monkeypatch.setenv("ACROBOT_OCP_CACHE", str(tmp_path / "x"))
     assert cache_dir() == tmp_path / "x"

@@ -160,6 +160,20 @@ def test_coarse_search_grid_still_gives_the_accurate_optimum():
     assert abs(coarse.tf - sto.tf) > 1e-5  # the situation the test is about
 
 
+def test_failed_polish_is_not_a_success(monkeypatch):
+    import acrobot_ocp.optimal as optimal
+
+    def stalled(problem, controls, d0, nu0, steps, stages, **kwargs):
+        d = np.asarray(d0, dtype=float)
+        return d, np.asarray(nu0, dtype=float), np.eye(d.size), 1, 1.0, 1.0, "stalled"
+
+    monkeypatch.setattr(optimal, "_kkt_newton", stalled)
+    problem = load_problem("table1_case3.toml")
+    sto = solve_switching_times(problem, [4.0, -4.0], [1.24, 1.15])
+    assert sto.status == "polish_stalled" and not sto.success
+    assert sto.hessian is None and "re-solved on the accurate grid" in sto.message
+
+
 @pytest.fixture(scope="module")
 def table1():
     from acrobot_ocp.ocp import solve_min_time
