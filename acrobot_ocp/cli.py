@@ -378,10 +378,18 @@ def _add_compare(sub: argparse._SubParsersAction) -> None:
         "indirect shooting, second-order check) and print one row per case. With no "
         "argument it runs the paper's Table I (problems/table1.toml).",
     )
-    p.add_argument("problems", nargs="*", metavar="PROBLEM_OR_SUITE.toml",
-                   help="problem or suite files (default: problems/table1.toml)")
-    p.add_argument("--N", type=int, default=None,
-                   help="intervals of the direct method (default: the file's [direct] N or 100)")
+    p.add_argument(
+        "problems",
+        nargs="*",
+        metavar="PROBLEM_OR_SUITE.toml",
+        help="problem or suite files (default: problems/table1.toml)",
+    )
+    p.add_argument(
+        "--N",
+        type=int,
+        default=None,
+        help="intervals of the direct method (default: the file's [direct] N or 100)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the multi-start search")
     p.add_argument("--json", metavar="FILE", help="write the comparison as JSON")
     p.add_argument("--out", metavar="DIR", help="write one comparison figure per case")
