@@ -812,8 +812,41 @@ def load_results(out: str | Path, spec: SweepSpec | str | Path | None = None) ->
 
 # ------------------------------------------------------------------------------------- engine
 def _iter_serial(fn, todo):
-    for point in todo:
-        yield _run_point(fn, point)
+    """Evaluate the points in this process; a point during which Ctrl-C or a kill arrived is
+    dropped and the sweep stops.
+
+    CasADi checks for Ctrl-C inside long solves and turns it into a failed solve (IPOPT's
+    ``User_Requested_Stop``), swallowing the ``KeyboardInterrupt``: without this watch a kill
+    of a serial sweep was ignored and the interrupted point's degraded result written as a
+    row. Here the signal is noted before the previous handler runs; the point's record is
+    not trusted (a resume recomputes it).
+    """
+    import signal
+
+    seen: list[int] = []
+    previous: dict[int, Any] = {}
+
+    def note(signum: int, frame: Any) -> None:
+        seen.append(signum)
+        previous[signum](signum, frame)
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        handler = signal.getsignal(sig)
+        if callable(handler):  # only Python handlers (SIG_DFL kills at once, rows are flushed)
+            try:
+                signal.signal(sig, note)
+            except ValueError:  # not the main thread: signals are not ours to watch
+                break
+            previous[sig] = handler
+    try:
+        for point in todo:
+            result = _run_point(fn, point)
+            if seen:
+                raise KeyboardInterrupt
+            yield result
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def _process_context():

@@ -221,6 +221,28 @@ def test_kill_midway_then_resume_recomputes_only_missing(tmp_path):
     assert CALLS == [] and again.n_computed == 0 and again.records == clean.records
 
 
+def swallowing_point(point):
+    """Like a CasADi solve hit by Ctrl-C: the KeyboardInterrupt is caught, a record returned."""
+    if point["index"] == 3:
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1.0)  # the handler runs here and raises
+        except KeyboardInterrupt:
+            pass
+    return energy_point(point)
+
+
+def test_serial_interrupt_swallowed_by_a_solver_still_stops_the_sweep(tmp_path):
+    out = tmp_path / "out"
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(spec16(), out, point_fn=swallowing_point, progress=False)
+    rows = _rows(out / "results.csv")
+    # Points 0..2 are kept; point 3 saw the interrupt, its record is not trusted.
+    assert [int(r[1]) for r in rows[1:]] == [0, 1, 2]
+    res = run_sweep(spec16(), out, point_fn=energy_point, progress=False)
+    assert res.status == "complete" and res.n_resumed == 3 and res.n_computed == 13
+
+
 def test_half_written_last_line_is_discarded(tmp_path):
     out = tmp_path / "out"
     full = run_sweep(spec16(), out, point_fn=energy_point, progress=False)
