@@ -336,6 +336,16 @@ def _csc(nrow: int, ncol: int, rows: list[int], cols: list[int], values: ca.MX) 
     return ca.MX(sp, values[order.tolist()])
 
 
+def _nlp_symbols(nx: int, N: int) -> tuple[ca.MX, ...]:
+    """The NLP's variables ``s`` (tf / T_ref), ``zs`` (scaled node states), ``v`` (u / beta),
+    its parameters ``z0, beta, eps, T_ref, D`` (state scales), ``rho`` (homotopy weight), and
+    the parameter vector ``p`` stacking them."""
+    s, zs, v = ca.MX.sym("s"), ca.MX.sym("zs", nx, N + 1), ca.MX.sym("v", N)
+    z0, beta, eps = ca.MX.sym("z0", nx), ca.MX.sym("beta"), ca.MX.sym("eps")
+    T_ref, D, rho = ca.MX.sym("T_ref"), ca.MX.sym("D", nx), ca.MX.sym("rho")
+    return s, zs, v, z0, beta, eps, T_ref, D, rho, ca.vertcat(z0, beta, eps, T_ref, D, rho)
+
+
 def _build_rk4(
     model: ControlAffineModel,
     N: int,
@@ -353,16 +363,7 @@ def _build_rk4(
     n6 = nx + 2
     fns = _interval_functions(model, method.substeps, method.compiled)
     phi, jac, hess = (fns[k].map(N) for k in ("ocp_phi", "ocp_phi_jac", "ocp_phi_hess"))
-    s = ca.MX.sym("s")
-    zs = ca.MX.sym("zs", nx, N + 1)
-    v = ca.MX.sym("v", N)
-    z0 = ca.MX.sym("z0", nx)
-    beta = ca.MX.sym("beta")
-    eps = ca.MX.sym("eps")
-    T_ref = ca.MX.sym("T_ref")
-    D = ca.MX.sym("D", nx)
-    rho = ca.MX.sym("rho")
-    p = ca.vertcat(z0, beta, eps, T_ref, D, rho)
+    s, zs, v, z0, beta, eps, T_ref, D, rho, p = _nlp_symbols(nx, N)
     w = ca.vertcat(s, ca.vec(zs), v)
     q = ca.vertcat(beta, T_ref / N, D)
     X = ca.vertcat(zs[:, :N], v.T, ca.repmat(s, 1, N))  # column k: (zs_k, v_k, s)
@@ -474,16 +475,7 @@ def _build(
     nx = model.nx
     b = ca.DM(np.asarray(model.b, dtype=float))
     f = model.casadi["f"]
-    s = ca.MX.sym("s")
-    zs = ca.MX.sym("zs", nx, N + 1)
-    v = ca.MX.sym("v", N)
-    z0 = ca.MX.sym("z0", nx)
-    beta = ca.MX.sym("beta")
-    eps = ca.MX.sym("eps")
-    T_ref = ca.MX.sym("T_ref")
-    D = ca.MX.sym("D", nx)
-    rho = ca.MX.sym("rho")
-    p = ca.vertcat(z0, beta, eps, T_ref, D, rho)
+    s, zs, v, z0, beta, eps, T_ref, D, rho, p = _nlp_symbols(nx, N)
     h = T_ref * s / N
     Z = ca.diag(D) @ zs  # physical states, column k = node k
     U = beta * v

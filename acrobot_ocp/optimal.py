@@ -1429,7 +1429,7 @@ def refine(
     explore_margin : float
         Which optima are explored: the best unexplored one with ``tf <= (1 + margin) tf_best``
         (default 0: only the best, a greedy descent). A margin of 0.05 with 6 rounds found
-        better optima on 3 of the 20 cases of ``problems/random20.toml`` (up to 3.6 % faster)
+        better optima on 3 of the 20 cases of ``problems/random20.toml`` (up to 3.8 % faster)
         at about four times the search cost.
 
     Returns
