@@ -8,8 +8,8 @@ first case and cached, so the first case carries the construction cost -- it is 
 hidden). The baseline is the direct solve of the same case in the same process: the table gives
 the refinement's cost as a ratio of it.
 
-Run ``python benchmarks/bench_optimal.py`` (Table I and ``problems/random20.toml``, ~10 min) or
-``--quick`` (Table I only, ~1-2 min).
+Run ``python benchmarks/bench_optimal.py`` (Table I and ``problems/random20.toml``, ~3 min) or
+``--quick`` (Table I only, ~20 s).
 """
 
 from __future__ import annotations

@@ -10,9 +10,9 @@ Two measurements, both through :func:`acrobot_ocp.sweep.run_sweep` exactly as a 
 2. the wall time of a 400-point feedback-vs-optimal map (20 x 20 grid of ``(z1, z3)`` around
    the hanging position, ``processes`` back end, all cores).
 
-Run ``python benchmarks/bench_sweep.py`` (hours on two cores: the 400-point map dominates, at
-seconds to a minute per point for the whole chain) or ``--quick`` (4 map points, a few
-minutes).
+Run ``python benchmarks/bench_sweep.py`` (about 40 minutes on two cores: the 400-point map
+dominates, at ~10 CPU s per point for the whole chain) or ``--quick`` (4 map points, about a
+minute and a half).
 """
 
 from __future__ import annotations
