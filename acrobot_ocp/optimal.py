@@ -349,6 +349,45 @@ def _ipopt_options(tol: float, max_iter: int) -> tuple:
     )
 
 
+#: IPOPT's return statuses of a solved problem.
+_IPOPT_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+def _solve_in_box(
+    problem: Problem,
+    controls: Sequence[float],
+    centre: np.ndarray,
+    steps: tuple[int, ...],
+    stages: int,
+    trust: float,
+    tol: float,
+    max_iter: int,
+) -> tuple[np.ndarray, np.ndarray, str, int, bool]:
+    """IPOPT from ``centre`` with the durations held in its trust box (see
+    :func:`solve_switching_times`); returns ``d, nu, status, iterations, on_box`` (the
+    solution touches a side of the box other than ``d = 0``)."""
+    radius = trust * (centre + 0.2 * centre.sum() / centre.size)
+    lb = np.maximum(centre - radius, 0.0)
+    ub = centre + radius
+    solver = _sto_solver(
+        problem.model, float(problem.eps), steps, stages, _ipopt_options(tol, max_iter)
+    )
+    sol = solver(
+        x0=centre, p=np.concatenate([problem.z0, controls]), lbx=lb, ubx=ub, lbg=0.0, ubg=0.0
+    )
+    stats = solver.stats()
+    d = np.array(sol["x"]).reshape(-1)
+    slack = 1e-6 * np.maximum(radius, 1e-9)
+    on_box = bool(((d >= ub - slack) | ((lb > 0.0) & (d <= lb + slack))).any())
+    return (
+        d,
+        np.array(sol["lam_g"]).reshape(-1),
+        str(stats.get("return_status", "unknown")),
+        int(stats.get("iter_count", 0)),
+        on_box,
+    )
+
+
 @dataclass(frozen=True)
 class SwitchingTimeSolution:
     """Result of the switching-time optimisation of one bang-bang structure.
@@ -617,24 +656,12 @@ def solve_switching_times(
         if not controls:
             break
         steps = _steps_for(ds, h_search)
-        centre = np.asarray(ds)
-        radius = trust * (centre + 0.2 * centre.sum() / centre.size)
-        lb = np.maximum(centre - radius, 0.0)
-        ub = centre + radius
-        solver = _sto_solver(
-            problem.model, float(problem.eps), steps, stages, _ipopt_options(search_tol, max_iter)
+        d_sol, nu, status, it, on_box = _solve_in_box(
+            problem, controls, np.asarray(ds), steps, stages, trust, search_tol, max_iter
         )
-        sol = solver(
-            x0=centre, p=np.concatenate([problem.z0, controls]), lbx=lb, ubx=ub, lbg=0.0, ubg=0.0
-        )
-        status = str(solver.stats().get("return_status", "unknown"))
-        iterations += int(solver.stats().get("iter_count", 0))
-        d_sol = np.array(sol["x"]).reshape(-1)
-        nu = np.array(sol["lam_g"]).reshape(-1)
+        iterations += it
         tf = float(np.sum(d_sol))
-        slack = 1e-6 * np.maximum(radius, 1e-9)
-        on_box = ((d_sol >= ub - slack) | ((lb > 0.0) & (d_sol <= lb + slack))).any()
-        if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+        if status not in _IPOPT_OK:
             if on_box and iterations < 3 * max_iter:
                 ds = list(d_sol)  # infeasible inside the box: move the box towards feasibility
                 continue
@@ -667,7 +694,7 @@ def solve_switching_times(
             "every arc collapsed: no bang-bang structure left",
         )  # fmt: skip
     hess = None
-    if polish and status in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+    if polish and status in _IPOPT_OK:
         fine = _steps_for(d_sol, h_max)
         d_new, nu_new, hess, it, _, _, nstatus = _kkt_newton(
             problem, controls, d_sol, nu, fine, stages, hess_steps=steps, tol=tol
@@ -684,28 +711,12 @@ def solve_switching_times(
             iterations += it
             notes.append(f"Newton with the accurate Hessian {nstatus} in {it} iteration(s)")
         if nstatus != "converged":
-            radius = trust * (d_sol + 0.2 * d_sol.sum() / d_sol.size)
-            solver = _sto_solver(
-                problem.model,
-                float(problem.eps),
-                fine,
-                stages,
-                _ipopt_options(search_tol, max_iter),
+            d_re, nu_re, re_status, it, _ = _solve_in_box(
+                problem, controls, d_sol, fine, stages, trust, search_tol, max_iter
             )
-            sol = solver(
-                x0=d_sol, p=np.concatenate([problem.z0, controls]),
-                lbx=np.maximum(d_sol - radius, 0.0), ubx=d_sol + radius, lbg=0.0, ubg=0.0,
-            )  # fmt: skip
-            re_status = str(solver.stats().get("return_status", "unknown"))
-            iterations += int(solver.stats().get("iter_count", 0))
+            iterations += it
             d_new, nu_new, hess, it, _, _, nstatus = _kkt_newton(
-                problem,
-                controls,
-                np.array(sol["x"]).reshape(-1),
-                np.array(sol["lam_g"]).reshape(-1),
-                fine,
-                stages,
-                tol=tol,
+                problem, controls, d_re, nu_re, fine, stages, tol=tol
             )
             iterations += it
             notes.append(f"re-solved on the accurate grid ({re_status}): Newton {nstatus}")
@@ -717,7 +728,7 @@ def solve_switching_times(
     z_tf = xs[-1]
     resid = float(np.max(np.abs(g)))
     kkt = float(np.max(np.abs(1.0 + A.T @ nu)))
-    success = status in ("converged", "Solve_Succeeded", "Solved_To_Acceptable_Level")
+    success = status == "converged" or status in _IPOPT_OK
     success = success and resid <= 1e-8 and kkt <= 1e-6 and bool(np.all(d_sol > 0.0))
     msg = (
         f"{status}: {len(controls)} arcs, tf = {np.sum(d_sol):.12g} s, |g| = {resid:.1e}, "
