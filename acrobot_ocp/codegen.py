@@ -7,7 +7,7 @@ Three back ends are produced from the same sympy expressions:
   callables for the single-state calls an ODE right-hand side makes;
 * optional **compiled C** through CasADi's code generator and the system C compiler, cached
   on disk under a hash of the generated functions (which contain the parameter values), with
-  a silent fallback to the pure-Python back ends when no compiler is found.
+  a fallback (and a warning) to the uncompiled functions when no compiler is found.
 """
 
 from __future__ import annotations
@@ -210,7 +210,7 @@ def compile_functions(
     """
     cc = _compiler()
     if cc is None:
-        warnings.warn("no C compiler found: using the pure-Python back ends", stacklevel=2)
+        warnings.warn("no C compiler found: using the uncompiled functions", stacklevel=2)
         return None
     directory = Path(directory) if directory is not None else cache_dir()
     # Everything that changes the library: the code (serialised functions, with the numeric
@@ -234,7 +234,7 @@ def compile_functions(
         return {name: ca.external(name, str(lib)) for name in functions}
     except RuntimeError as exc:  # a damaged or foreign library in the cache
         warnings.warn(
-            f"cannot load {lib} ({str(exc).strip()[:120]}); using the CasADi virtual machine",
+            f"cannot load {lib} ({str(exc).strip()[:120]}); using the uncompiled functions",
             stacklevel=2,
         )
         return None
@@ -274,7 +274,7 @@ def _build(
         if result.returncode != 0:
             warnings.warn(
                 f"C compilation failed ({cc}): {result.stderr.strip()[:200]}; "
-                "using the CasADi virtual machine",
+                "using the uncompiled functions",
                 stacklevel=3,
             )
             return False

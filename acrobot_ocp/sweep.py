@@ -74,17 +74,10 @@ BACKENDS = ("serial", "processes", "dask")
 #: Columns of :func:`evaluate_point`: the flat record of ``CaseComparison.summary()``.
 COMPARE_COLUMNS: tuple[str, ...] = SUMMARY_COLUMNS
 
-#: Columns of :func:`feedback_point` (the energy law only: cheap maps of the feedback time).
+#: Columns of :func:`feedback_point` (the energy law only: cheap maps of the feedback time):
+#: the comparison's inputs and feedback columns, then the simulation's outcome.
 FEEDBACK_COLUMNS: tuple[str, ...] = (
-    "name",
-    "z1",
-    "z2",
-    "z3",
-    "z4",
-    "beta",
-    "eps",
-    "tf_feedback",
-    "switches_feedback",
+    *SUMMARY_COLUMNS[: SUMMARY_COLUMNS.index("switches_feedback") + 1],
     "success",
     "status",
     "message",
