@@ -114,34 +114,22 @@ def main(quick: bool = False) -> str:
     load0 = os.getloadavg()[0]
     repeat = 1 if quick else 3
     n_fb = (3, 4) if quick else (6, 8)  # 12 or 48 points
-    # The whole chain costs seconds to a minute per point: few points, one repeat.
+    # The whole chain costs ~10 CPU s per point: few points, one repeat.
     n_cmp = (1, 2) if quick else (2, 3)  # 2 or 6 points
-    work = {"feedback": _grid_spec("fb", "feedback", *n_fb)}
+    work = {
+        "feedback": _grid_spec("fb", "feedback", *n_fb),
+        "compare": _grid_spec("cmp", "compare", *n_cmp),
+    }
     reps = {"feedback": repeat, "compare": 1}
-    try:  # the whole chain must import (a module that exists but fails to import counts out)
-        from acrobot_ocp.compare import compare_case  # noqa: F401
-
-        have_compare = True
-    except ImportError:
-        have_compare = False
-    if have_compare:
-        work["compare"] = _grid_spec("cmp", "compare", *n_cmp)
-        # The map first, in a process with no Dask threads yet (as a fresh CLI run would).
-        n = 2 if quick else 20
-        elapsed, cpu, points, failed = _time_sweep(
-            _grid_spec("map400", "compare", n, n), "processes", workers
-        )
-        map_rows = [
-            [
-                f"{n} x {n} (z1, z3) map",
-                points,
-                workers,
-                elapsed,
-                60 * points / elapsed,
-                cpu / points,
-                failed,
-            ]
-        ]
+    # The map first, in a process with no Dask threads yet (as a fresh CLI run would).
+    n = 2 if quick else 20
+    elapsed, cpu, points, failed = _time_sweep(
+        _grid_spec("map400", "compare", n, n), "processes", workers
+    )
+    map_rows = [
+        [f"{n} x {n} (z1, z3) map", points, workers, elapsed, 60 * points / elapsed,
+         cpu / points, failed]
+    ]  # fmt: skip
     rows = _throughput_rows(work, reps, workers)
     headers = [
         "per-point work",
@@ -165,29 +153,18 @@ def main(quick: bool = False) -> str:
         "",
         markdown_table(rows, headers, floatfmt=".3g"),
     ]
-    if have_compare:
-        parts += [
-            "",
-            "Feedback-vs-optimal map ("
-            + ("quick: 4 points instead of 400" if quick else "400 points")
-            + ", processes back end):",
-            "",
-            markdown_table(
-                map_rows,
-                [
-                    "map",
-                    "points",
-                    "workers",
-                    "wall time (s)",
-                    "points/min",
-                    "CPU s/point",
-                    "errors",
-                ],
-                floatfmt=".4g",
-            ),
-        ]
-    else:
-        parts += ["", "acrobot_ocp.compare is not available: no compare throughput, no map."]
+    parts += [
+        "",
+        "Feedback-vs-optimal map ("
+        + ("quick: 4 points instead of 400" if quick else "400 points")
+        + ", processes back end):",
+        "",
+        markdown_table(
+            map_rows,
+            ["map", "points", "workers", "wall time (s)", "points/min", "CPU s/point", "errors"],
+            floatfmt=".4g",
+        ),
+    ]
     return "\n".join(parts)
 
 
