@@ -585,6 +585,8 @@ def solve_switching_times(
     collapse_tol: float = 1e-7,
     max_rounds: int = 12,
     polish: bool = True,
+    tf_cap: float = math.inf,
+    nu: Sequence[float] | None = None,
 ) -> SwitchingTimeSolution:
     """Optimise the arc durations of a bang-bang structure for minimum time.
 
@@ -620,6 +622,14 @@ def solve_switching_times(
     polish : bool
         Run the Newton polish with the accurate integration (otherwise the search result is
         returned).
+    tf_cap : float
+        Give up (status ``"above_cap"``) when a round would start from durations summing to
+        more than ``tf_cap`` s: a search that has to move its box that far from its start is
+        walking away from every optimum of interest.
+    nu : sequence of float, shape (ng,), optional
+        Multiplier of a solution on the ``h_search`` grid given by ``durations`` (e.g. an
+        earlier search, or a polished solution with ``h_search`` its step): the search is
+        skipped and only the polish is run from there.
 
     Returns
     -------
@@ -642,18 +652,31 @@ def solve_switching_times(
         )
     if not all(math.isfinite(d) for d in ds):
         raise ValueError(f"durations must be finite, got {ds}")
+    ng = _terminal(problem.model, problem.eps)[1]
+    warm = nu is not None
+    if warm:
+        nu = np.asarray(nu, dtype=float).reshape(-1)
+        if nu.size != ng or not np.all(np.isfinite(nu)):
+            raise ValueError(f"nu must be finite with one entry per terminal constraint, got {nu}")
+        if not all(d > 0.0 for d in ds):
+            raise ValueError(f"a warm start needs positive durations, got {ds}")
     nx = int(problem.model.nx)
     iterations = 0
     removed = 0
     notes: list[str] = []
-    controls, ds, r = _clean_structure(controls, ds, 0.0)
-    removed += r
-    status = "not_solved"
-    steps: tuple[int, ...] = ()
-    d_sol = np.asarray(ds)
-    nu = np.zeros(0)
-    for _ in range(max_rounds):
+    if warm:
+        status = _IPOPT_OK[0]
+    else:
+        controls, ds, r = _clean_structure(controls, ds, 0.0)
+        removed += r
+        status, nu = "not_solved", np.zeros(ng)
+    steps, d_sol = _steps_for(ds, h_search), np.asarray(ds)
+    for _ in range(0 if warm else max_rounds):
         if not controls:
+            break
+        if sum(ds) > tf_cap:
+            status = "above_cap"
+            notes.append(f"abandoned at tf = {sum(ds):.6g} s > cap {tf_cap:.6g} s")
             break
         steps = _steps_for(ds, h_search)
         d_sol, nu, status, it, on_box = _solve_in_box(
@@ -686,7 +709,8 @@ def solve_switching_times(
             continue
         break
     else:
-        notes.append(f"search stopped after {max_rounds} rounds")
+        if not warm:
+            notes.append(f"search stopped after {max_rounds} rounds")
     if not controls:
         return SwitchingTimeSolution(
             (), np.zeros(0), math.nan, np.zeros(0), np.zeros(0), np.full(nx, math.nan),
@@ -1378,6 +1402,12 @@ def _repair(traj: OptimalTrajectory) -> tuple[list[float], list[float]] | None:
     return new_u, new_d
 
 
+#: A search start is abandoned once its box has to move beyond this multiple of the best time
+#: known (the best optimum so far or the feedback law's): such walks cost hundreds of
+#: iterations on long arcs and end, if at all, at optima nobody would choose.
+SEARCH_CAP = 1.25
+
+
 def _setting(problem: Problem, key: str, given: Any, default: Any) -> Any:
     if given is not None:
         return given
@@ -1542,9 +1572,14 @@ def refine(
         if key in tried:
             return None
         tried.add(key)
+        known = [e["tf"] for e in optima.values()]
+        if math.isfinite(tf_fb):
+            known.append(tf_fb)
+        cap = (SEARCH_CAP + explore_margin) * min(known) if known else math.inf
         sol = solve_switching_times(
-            problem, controls, durations, h_max=h_max, h_search=h_search, polish=False
-        )
+            problem, controls, durations, h_max=h_max, h_search=h_search, polish=False,
+            tf_cap=cap,
+        )  # fmt: skip
         if not sol.success or not np.isfinite(sol.tf):
             return sol
         okey = (_signature(sol.arc_controls), round(sol.tf * 1e6))
@@ -1556,6 +1591,7 @@ def refine(
                 "arc_controls": list(sol.arc_controls),
                 "switch_times": sol.switch_times.tolist(),
                 "durations": sol.durations.tolist(),
+                "nu": sol.nu.tolist(),
                 "sources": [],
             },
         )
@@ -1606,7 +1642,7 @@ def refine(
         t0 = time.perf_counter()
         sto = solve_switching_times(
             problem, best["arc_controls"], best["durations"], h_max=h_max,
-            h_search=h_search, tol=tol,
+            h_search=h_search, tol=tol, nu=best["nu"],
         )  # fmt: skip
         timed("switching_time", t0)
         if not sto.success:
@@ -1660,9 +1696,12 @@ def refine(
     tf_doubling = math.nan
     if check_doubling and sto is not None and sto.success:
         t0 = time.perf_counter()
+        # Newton from the accurate solution (the search grid's Hessian suffices for a chord
+        # step that small).
         fine2 = solve_switching_times(
-            problem, sto.arc_controls, sto.durations, h_max=h_max / 2, h_search=h_search, tol=tol
-        )
+            problem, sto.arc_controls, sto.durations, h_max=h_max / 2, h_search=h_search,
+            tol=tol, nu=sto.nu,
+        )  # fmt: skip
         if fine2.success:
             tf_doubling = abs(fine2.tf - sto.tf)
         timed("doubling", t0)

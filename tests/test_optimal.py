@@ -136,6 +136,14 @@ def test_acrobot_two_arc_case_switching_time_vs_indirect():
     assert np.max(np.abs(ind.switch_times - sto.switch_times)) <= 1e-8
     half = solve_switching_times(problem, sto.arc_controls, sto.durations, h_max=sto.h_max / 2)
     assert abs(half.tf - sto.tf) <= 1e-10
+    # Warm from the accurate solution (as refine's doubling check): Newton only, same answer.
+    warm = solve_switching_times(
+        problem, sto.arc_controls, sto.durations, h_max=sto.h_max / 2, nu=sto.nu
+    )
+    assert warm.status == "converged" and warm.iterations <= 3, warm.message
+    # Both stop at |g| ~ 1e-11 (round-off of g ~ 1e2): agreement to 1e-10 is all there is.
+    assert abs(warm.tf - half.tf) <= 1e-10
+    assert np.max(np.abs(warm.durations - half.durations)) <= 1e-10
     traj = dense_trajectory(problem, sto.arc_controls, sto.durations, ind.lam0)
     assert np.max(np.abs(traj.H + 1.0)) <= 1e-8
     so = second_order_check(problem, sto, traj)
@@ -158,6 +166,31 @@ def test_coarse_search_grid_still_gives_the_accurate_optimum():
     assert sto.kkt_residual <= 1e-10 and sto.terminal_residual <= 1e-10
     coarse = solve_switching_times(problem, controls, durations, h_search=0.05, polish=False)
     assert abs(coarse.tf - sto.tf) > 1e-5  # the situation the test is about
+
+
+def test_search_gives_up_above_the_cap():
+    """Table I case 2, the optimum with its shortest interior arc merged away (a search
+    move): its box walks from 4.41 s to a 9.37 s optimum (~300 IPOPT iterations) without a
+    cap; with a cap at 5.5 s it is abandoned on the way."""
+    problem = load_problem("table1_case2.toml")
+    controls = [4.0, -4.0, 4.0, -4.0]
+    durations = [2.1661, 0.9373, 0.9209, 0.3864]
+    free = solve_switching_times(problem, controls, durations, polish=False)
+    capped = solve_switching_times(problem, controls, durations, polish=False, tf_cap=5.5)
+    assert not capped.success and capped.status == "above_cap", capped.message
+    assert "abandoned at tf" in capped.message
+    assert free.success and free.tf > 9.0
+    assert capped.iterations < free.iterations / 2
+    never = solve_switching_times(problem, controls, durations, tf_cap=4.0)
+    assert never.status == "above_cap" and never.iterations == 0
+
+
+def test_warm_start_rejects_a_wrong_multiplier():
+    problem = load_problem("table1_case3.toml")
+    with pytest.raises(ValueError, match="nu must be finite"):
+        solve_switching_times(problem, [4.0, -4.0], [1.2, 1.2], nu=[1.0, 2.0])
+    with pytest.raises(ValueError, match="positive durations"):
+        solve_switching_times(problem, [4.0, -4.0], [1.2, 0.0], nu=[1.0])
 
 
 def test_failed_polish_is_not_a_success(monkeypatch):
