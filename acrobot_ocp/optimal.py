@@ -362,10 +362,10 @@ def _solve_in_box(
     trust: float,
     tol: float,
     max_iter: int,
-) -> tuple[np.ndarray, np.ndarray, str, int, bool]:
+) -> tuple[np.ndarray, np.ndarray, str, int, bool, float]:
     """IPOPT from ``centre`` with the durations held in its trust box (see
     :func:`solve_switching_times`); returns ``d, nu, status, iterations, on_box`` (the
-    solution touches a side of the box other than ``d = 0``)."""
+    solution touches a side of the box other than ``d = 0``) and ``max |g|`` there."""
     radius = trust * (centre + 0.2 * centre.sum() / centre.size)
     lb = np.maximum(centre - radius, 0.0)
     ub = centre + radius
@@ -385,6 +385,7 @@ def _solve_in_box(
         str(stats.get("return_status", "unknown")),
         int(stats.get("iter_count", 0)),
         on_box,
+        float(np.max(np.abs(np.array(sol["g"])))),
     )
 
 
@@ -585,7 +586,7 @@ def solve_switching_times(
     collapse_tol: float = 1e-7,
     max_rounds: int = 12,
     polish: bool = True,
-    tf_cap: float = math.inf,
+    max_failures: int = 2,
     nu: Sequence[float] | None = None,
 ) -> SwitchingTimeSolution:
     """Optimise the arc durations of a bang-bang structure for minimum time.
@@ -622,10 +623,11 @@ def solve_switching_times(
     polish : bool
         Run the Newton polish with the accurate integration (otherwise the search result is
         returned).
-    tf_cap : float
-        Give up (status ``"above_cap"``) when a round would start from durations summing to
-        more than ``tf_cap`` s: a search that has to move its box that far from its start is
-        walking away from every optimum of interest.
+    max_failures : int
+        Give up after this many rounds IPOPT did not solve (infeasible in the box, or out of
+        iterations) without halving the constraint violation. On the 23 cases of
+        ``problems/`` such walks were a third of the search time, and no start that failed
+        twice ended at the best optimum of its case.
     nu : sequence of float, shape (ng,), optional
         Multiplier of a solution on the ``h_search`` grid given by ``durations`` (e.g. an
         earlier search, or a polished solution with ``h_search`` its step): the search is
@@ -652,6 +654,8 @@ def solve_switching_times(
         )
     if not all(math.isfinite(d) for d in ds):
         raise ValueError(f"durations must be finite, got {ds}")
+    if max_failures < 1:
+        raise ValueError(f"max_failures must be >= 1, got {max_failures}")
     ng = _terminal(problem.model, problem.eps)[1]
     warm = nu is not None
     if warm:
@@ -661,7 +665,7 @@ def solve_switching_times(
         if not all(d > 0.0 for d in ds):
             raise ValueError(f"a warm start needs positive durations, got {ds}")
     nx = int(problem.model.nx)
-    iterations = 0
+    iterations = failures = 0
     removed = 0
     notes: list[str] = []
     if warm:
@@ -671,20 +675,25 @@ def solve_switching_times(
         removed += r
         status, nu = "not_solved", np.zeros(ng)
     steps, d_sol = _steps_for(ds, h_search), np.asarray(ds)
+    reference = math.inf  # the constraint violation a failed round has to halve
+    if controls and not warm:
+        z_end = _arc_states(problem, controls, d_sol, steps, stages)[-1]
+        reference = float(np.max(np.abs(np.array(_terminal(problem.model, problem.eps)[0](z_end)))))
     for _ in range(0 if warm else max_rounds):
         if not controls:
             break
-        if sum(ds) > tf_cap:
-            status = "above_cap"
-            notes.append(f"abandoned at tf = {sum(ds):.6g} s > cap {tf_cap:.6g} s")
-            break
         steps = _steps_for(ds, h_search)
-        d_sol, nu, status, it, on_box = _solve_in_box(
+        d_sol, nu, status, it, on_box, violation = _solve_in_box(
             problem, controls, np.asarray(ds), steps, stages, trust, search_tol, max_iter
         )
         iterations += it
         tf = float(np.sum(d_sol))
         if status not in _IPOPT_OK:
+            failures += violation > 0.5 * reference
+            reference = min(reference, violation)
+            if failures >= max_failures:
+                notes.append(f"gave up after {failures} unsolved round(s)")
+                break
             if on_box and iterations < 3 * max_iter:
                 ds = list(d_sol)  # infeasible inside the box: move the box towards feasibility
                 continue
@@ -735,7 +744,7 @@ def solve_switching_times(
             iterations += it
             notes.append(f"Newton with the accurate Hessian {nstatus} in {it} iteration(s)")
         if nstatus != "converged":
-            d_re, nu_re, re_status, it, _ = _solve_in_box(
+            d_re, nu_re, re_status, it, *_ = _solve_in_box(
                 problem, controls, d_sol, fine, stages, trust, search_tol, max_iter
             )
             iterations += it
@@ -1402,12 +1411,6 @@ def _repair(traj: OptimalTrajectory) -> tuple[list[float], list[float]] | None:
     return new_u, new_d
 
 
-#: A search start is abandoned once its box has to move beyond this multiple of the best time
-#: known (the best optimum so far or the feedback law's): such walks cost hundreds of
-#: iterations on long arcs and end, if at all, at optima nobody would choose.
-SEARCH_CAP = 1.25
-
-
 def _setting(problem: Problem, key: str, given: Any, default: Any) -> Any:
     if given is not None:
         return given
@@ -1572,14 +1575,9 @@ def refine(
         if key in tried:
             return None
         tried.add(key)
-        known = [e["tf"] for e in optima.values()]
-        if math.isfinite(tf_fb):
-            known.append(tf_fb)
-        cap = (SEARCH_CAP + explore_margin) * min(known) if known else math.inf
         sol = solve_switching_times(
-            problem, controls, durations, h_max=h_max, h_search=h_search, polish=False,
-            tf_cap=cap,
-        )  # fmt: skip
+            problem, controls, durations, h_max=h_max, h_search=h_search, polish=False
+        )
         if not sol.success or not np.isfinite(sol.tf):
             return sol
         okey = (_signature(sol.arc_controls), round(sol.tf * 1e6))

@@ -168,21 +168,23 @@ def test_coarse_search_grid_still_gives_the_accurate_optimum():
     assert abs(coarse.tf - sto.tf) > 1e-5  # the situation the test is about
 
 
-def test_search_gives_up_above_the_cap():
+def test_search_gives_up_after_unsolved_rounds():
     """Table I case 2, the optimum with its shortest interior arc merged away (a search
-    move): its box walks from 4.41 s to a 9.37 s optimum (~300 IPOPT iterations) without a
-    cap; with a cap at 5.5 s it is abandoned on the way."""
+    move): IPOPT finds its box infeasible and moves it, again and again, to a 9.37 s optimum
+    after 302 iterations; by default it gives up after the second unsolved round that did not
+    halve the constraint violation. (The double-integrator tests cover the other side: from
+    ``d = (1, 1)`` the box must move through infeasible rounds that do halve it.)"""
     problem = load_problem("table1_case2.toml")
     controls = [4.0, -4.0, 4.0, -4.0]
     durations = [2.1661, 0.9373, 0.9209, 0.3864]
-    free = solve_switching_times(problem, controls, durations, polish=False)
-    capped = solve_switching_times(problem, controls, durations, polish=False, tf_cap=5.5)
-    assert not capped.success and capped.status == "above_cap", capped.message
-    assert "abandoned at tf" in capped.message
+    free = solve_switching_times(problem, controls, durations, polish=False, max_failures=99)
     assert free.success and free.tf > 9.0
-    assert capped.iterations < free.iterations / 2
-    never = solve_switching_times(problem, controls, durations, tf_cap=4.0)
-    assert never.status == "above_cap" and never.iterations == 0
+    given_up = solve_switching_times(problem, controls, durations, polish=False)
+    assert not given_up.success and given_up.status == "Infeasible_Problem_Detected"
+    assert "gave up after 2 unsolved round(s)" in given_up.message
+    assert given_up.iterations < free.iterations
+    with pytest.raises(ValueError, match="max_failures"):
+        solve_switching_times(problem, controls, durations, max_failures=0)
 
 
 def test_warm_start_rejects_a_wrong_multiplier():
