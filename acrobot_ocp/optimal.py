@@ -1606,24 +1606,30 @@ def refine(
 
     rng = np.random.default_rng(seed)
     explored: set[tuple[str, int]] = set()
+    # Should no start reach an optimum, the starts themselves are explored, in their order.
+    seeds = list(starts)
     for _round in range(max_rounds):
         # Descent over structures: explore around the best unexplored optimum within the margin
         # of the best one (a near-best optimum is often one move away from a better basin).
         best = best_entry()
         if best is None:
-            break
-        ranked = sorted(optima.items(), key=lambda kv: kv[1]["tf"])
-        todo = [
-            (key, e)
-            for key, e in ranked
-            if key not in explored and e["tf"] <= best["tf"] * (1.0 + explore_margin)
-        ]
-        if not todo:
-            break
-        key, base = todo[0]
-        explored.add(key)
-        base_u, base_d = base["arc_controls"], base["durations"]
-        name = f"{base['signature']} ({base['tf']:.4f} s)"
+            if not seeds:
+                break
+            label, base_u, base_d = seeds.pop(0)
+            name = f"the {label} start"
+        else:
+            ranked = sorted(optima.items(), key=lambda kv: kv[1]["tf"])
+            todo = [
+                (key, e)
+                for key, e in ranked
+                if key not in explored and e["tf"] <= best["tf"] * (1.0 + explore_margin)
+            ]
+            if not todo:
+                break
+            key, base = todo[0]
+            explored.add(key)
+            base_u, base_d = base["arc_controls"], base["durations"]
+            name = f"{base['signature']} ({base['tf']:.4f} s)"
         if neighbours:
             for label, u, d in _neighbours(base_u, base_d):
                 run(f"{label} of {name}", u, d)

@@ -187,6 +187,30 @@ def test_search_gives_up_after_unsolved_rounds():
         solve_switching_times(problem, controls, durations, max_failures=0)
 
 
+def test_search_explores_the_starts_when_none_reaches_an_optimum(monkeypatch):
+    """On 1 point of the 400-point gap map both starts failed; the search must then explore
+    around the starts instead of falling back to the feedback law. Here: the double
+    integrator with its two default starts made to fail."""
+    import acrobot_ocp.optimal as optimal
+
+    original = optimal.solve_switching_times
+    calls = []
+
+    def first_two_fail(problem, controls, durations, **kwargs):
+        calls.append(len(controls))
+        if len(calls) <= 2:
+            kwargs.update(max_iter=1, max_failures=1)
+        return original(problem, controls, durations, **kwargs)
+
+    monkeypatch.setattr(optimal, "solve_switching_times", first_two_fail)
+    result = refine(_di())
+    assert len(calls) > 2
+    assert result.status == "optimal", result.message
+    assert result.tf == pytest.approx(2.0, abs=1e-10)
+    sources = [src for e in result.local_optima for src in e["sources"]]
+    assert any(src.endswith("of the default +- start") for src in sources), sources
+
+
 def test_warm_start_rejects_a_wrong_multiplier():
     problem = load_problem("table1_case3.toml")
     with pytest.raises(ValueError, match="nu must be finite"):
