@@ -78,7 +78,8 @@ class CaseComparison:
     feedback_pmp : PMPReport
         Pontryagin check of the energy law.
     direct : OCPResult
-        Multiple-shooting solution warm-started from the feedback trajectory.
+        Multiple-shooting solution warm-started from the feedback trajectory -- or, when that
+        fails, from the optimal solution (``message`` says so).
     optimal : OptimalResult
         The refined time-optimal solution (best of the local optima found).
     stage_times : dict of str to float
@@ -259,7 +260,19 @@ def compare_case(problem: Problem, *, N: int | None = None, seed: int = 0) -> Ca
     feedback_pmp = timed("feedback_pmp", lambda: verify(problem, feedback))
     direct = timed("direct", lambda: solve_min_time(problem, guess=feedback, N=N))
     optimal = timed("optimal", lambda: refine(problem, direct, feedback=feedback, seed=seed))
-    problems = []
+    problems, notes = [], []
+    if not direct.success and optimal.success and optimal.trajectory is not None:
+        # The feedback start can lie outside IPOPT's reach (5 % of the gap map's points);
+        # the optimal solution is a start on the grid's own optimum. Its tf is only a lower
+        # bound of the grid's, so the bound is the feedback's (or 10 % above the optimum).
+        failed = direct.message
+        tf_max = max(float(feedback.tf), 1.1 * float(optimal.tf))
+        start = time.perf_counter()
+        retry = solve_min_time(problem, guess=optimal.trajectory, N=N, tf_max=tf_max)
+        times["direct"] += time.perf_counter() - start
+        if retry.success:
+            direct = retry
+            notes.append(f"direct: solved from the optimal solution (from the feedback: {failed})")
     if not feedback.success:
         problems.append(f"feedback: {feedback.message}")
     if not direct.success:
@@ -274,7 +287,7 @@ def compare_case(problem: Problem, *, N: int | None = None, seed: int = 0) -> Ca
         optimal=optimal,
         stage_times=times,
         status="ok" if not problems else "partial",
-        message="; ".join(problems),
+        message="; ".join(problems + notes),
     )
 
 

@@ -524,9 +524,11 @@ def _interval_means(arcs: Any, tf: float, N: int) -> np.ndarray:
     edges = np.linspace(0.0, tf, N + 1)
     out = np.zeros(N)
     for arc in arcs:
-        lo = np.clip(edges[:-1], arc.t0, arc.t1)
-        hi = np.clip(edges[1:], arc.t0, arc.t1)
-        out += (hi - lo) * float(arc.u)
+        # Feedback arcs carry t0, t1, u; an optimal trajectory's are (t0, t1, u) tuples.
+        t0, t1, u = (arc.t0, arc.t1, arc.u) if hasattr(arc, "t0") else arc
+        lo = np.clip(edges[:-1], t0, t1)
+        hi = np.clip(edges[1:], t0, t1)
+        out += (hi - lo) * float(u)
     return out / (tf / N)
 
 
@@ -774,7 +776,9 @@ def solve_min_time(
     guess : Trajectory, OCPResult or None
         Warm start. A feedback ``Trajectory`` (``t``, ``z``, ``u``, ``tf``, optionally ``arcs``
         and ``sample``) is sampled at the scaled nodes and gives the default ``tf_max`` (its
-        final time, which it proves feasible). ``None``: the feedback law is simulated for an
+        final time, which it proves feasible); an optimal solution's ``trajectory``
+        (:class:`~acrobot_ocp.optimal.OptimalTrajectory`) serves the same way. ``None``: the
+        feedback law is simulated for an
         :class:`~acrobot_ocp.dynamics.Acrobot`; other models get a constant guess and need
         ``tf_max``.
     N : int

@@ -103,3 +103,28 @@ def test_cli_compare_bad_input_is_one_line(tmp_path):
     assert proc.returncode == 2
     assert "beta" in proc.stderr and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_failed_direct_start_is_retried_from_the_optimal_solution(monkeypatch):
+    """On 19 of the 20 gap-map points where the direct solve from the feedback failed, the
+    optimal solution was found; the comparison then re-solves the direct NLP from it."""
+    import acrobot_ocp.compare as compare
+
+    original = compare.solve_min_time
+    guesses = []
+
+    def feedback_start_fails(problem, *, guess, N, **kwargs):
+        guesses.append(type(guess).__name__)
+        if len(guesses) == 1:
+            kwargs.update(max_iter=1, fallback=False)
+        return original(problem, guess=guess, N=N, **kwargs)
+
+    monkeypatch.setattr(compare, "solve_min_time", feedback_start_fails)
+    case = compare_case(load_problem("table1_case3.toml"))
+    assert guesses == ["Trajectory", "OptimalTrajectory"]
+    assert case.status == "ok" and case.direct.success
+    assert "direct: solved from the optimal solution (from the feedback:" in case.message
+    # The same grid optimum as from the feedback start (README: 2.394985 s), above the exact
+    # 2.3948819011 s by the switch falling inside an interval.
+    assert case.direct.tf == pytest.approx(2.394985, abs=1e-6)
+    assert case.optimal.tf < case.direct.tf
