@@ -581,12 +581,12 @@ def solve_switching_times(
     stages: int = STAGES,
     tol: float = 1e-12,
     search_tol: float = 1e-8,
-    max_iter: int = 120,
+    max_iter: int = 200,
     trust: float = 0.5,
     collapse_tol: float = 1e-7,
     max_rounds: int = 12,
     polish: bool = True,
-    max_failures: int = 2,
+    max_failures: int = 3,
     nu: Sequence[float] | None = None,
 ) -> SwitchingTimeSolution:
     """Optimise the arc durations of a bang-bang structure for minimum time.
@@ -610,9 +610,7 @@ def solve_switching_times(
     search_tol : float
         IPOPT ``tol`` and ``constr_viol_tol`` in the search phase.
     max_iter : int
-        IPOPT iteration limit per solve. On the 23 cases of ``problems/`` no solve that led to
-        a case's best optimum took more than 90 iterations, and the limit of 120 (was 200)
-        leaves every case's result unchanged at 9 % fewer search iterations.
+        IPOPT iteration limit per solve.
     trust : float
         The durations are bounded to ``[d_k - r_k, d_k + r_k]`` around the current centre with
         ``r_k = trust (d_k + 0.2 tf / m)``; a solution on such a bound (not at ``d = 0``)
@@ -627,9 +625,9 @@ def solve_switching_times(
         returned).
     max_failures : int
         Give up after this many rounds IPOPT did not solve (infeasible in the box, or out of
-        iterations) without halving the constraint violation. On the 23 cases of
-        ``problems/`` such walks were a third of the search time, and no start that failed
-        twice ended at the best optimum of its case.
+        iterations) without halving the constraint violation. Such walks were a third of
+        the search time on the 23 cases of ``problems/``; a limit of 2 lost a case's best
+        optimum on 1 of the first 37 points of ``sweeps/gap_map_400.toml``, 3 did not.
     nu : sequence of float, shape (ng,), optional
         Multiplier of a solution on the ``h_search`` grid given by ``durations`` (e.g. an
         earlier search, or a polished solution with ``h_search`` its step): the search is

@@ -169,20 +169,26 @@ def test_coarse_search_grid_still_gives_the_accurate_optimum():
 
 
 def test_search_gives_up_after_unsolved_rounds():
-    """Table I case 2, the optimum with its shortest interior arc merged away (a search
-    move): IPOPT finds its box infeasible and moves it, again and again, to a 9.37 s optimum
-    after 302 iterations; by default it gives up after the second unsolved round that did not
+    """Table I case 2: the search's "-2 merge" move from the optimum of the feedback arcs is
+    infeasible in its box round after round; unbounded, it walks 648 IPOPT iterations to
+    tf = 14.6 s and fails. By default it gives up after the third unsolved round that did not
     halve the constraint violation. (The double-integrator tests cover the other side: from
     ``d = (1, 1)`` the box must move through infeasible rounds that do halve it.)"""
+    from acrobot_ocp.simulate import simulate
+    from acrobot_ocp.structure import structure_from_trajectory
+
     problem = load_problem("table1_case2.toml")
-    controls = [4.0, -4.0, 4.0, -4.0]
-    durations = [2.1661, 0.9373, 0.9209, 0.3864]
+    fb = structure_from_trajectory(simulate(problem), problem)
+    first = solve_switching_times(problem, fb.arc_controls, fb.durations, polish=False)
+    assert first.tf == pytest.approx(4.41071678, abs=1e-6)
+    ((_, controls, durations),) = [
+        n for n in _neighbours(first.arc_controls, first.durations) if n[0] == "-2 merge"
+    ]
     free = solve_switching_times(problem, controls, durations, polish=False, max_failures=99)
-    assert free.success and free.tf > 9.0
+    assert not free.success and free.iterations > 600 and free.tf > 14.0
     given_up = solve_switching_times(problem, controls, durations, polish=False)
-    assert not given_up.success and given_up.status == "Infeasible_Problem_Detected"
-    assert "gave up after 2 unsolved round(s)" in given_up.message
-    assert given_up.iterations < free.iterations
+    assert not given_up.success and "gave up after 3 unsolved round(s)" in given_up.message
+    assert given_up.iterations < 0.6 * free.iterations
     with pytest.raises(ValueError, match="max_failures"):
         solve_switching_times(problem, controls, durations, max_failures=0)
 
