@@ -656,7 +656,7 @@ def solve_switching_times(
         raise ValueError(f"durations must be finite, got {ds}")
     if max_failures < 1:
         raise ValueError(f"max_failures must be >= 1, got {max_failures}")
-    ng = _terminal(problem.model, problem.eps)[1]
+    g_fun, ng = _terminal(problem.model, problem.eps)
     warm = nu is not None
     if warm:
         nu = np.asarray(nu, dtype=float).reshape(-1)
@@ -678,7 +678,7 @@ def solve_switching_times(
     reference = math.inf  # the constraint violation a failed round has to halve
     if controls and not warm:
         z_end = _arc_states(problem, controls, d_sol, steps, stages)[-1]
-        reference = float(np.max(np.abs(np.array(_terminal(problem.model, problem.eps)[0](z_end)))))
+        reference = float(np.max(np.abs(np.array(g_fun(z_end)))))
     for _ in range(0 if warm else max_rounds):
         if not controls:
             break
