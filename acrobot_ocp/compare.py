@@ -262,9 +262,9 @@ def compare_case(problem: Problem, *, N: int | None = None, seed: int = 0) -> Ca
     optimal = timed("optimal", lambda: refine(problem, direct, feedback=feedback, seed=seed))
     problems, notes = [], []
     if not direct.success and optimal.success and optimal.trajectory is not None:
-        # The feedback start can lie outside IPOPT's reach (5 % of the gap map's points);
-        # the optimal solution is a start on the grid's own optimum. Its tf is only a lower
-        # bound of the grid's, so the bound is the feedback's (or 10 % above the optimum).
+        # The feedback start can lie outside IPOPT's reach (20 of the gap map's 400 points);
+        # the optimal solution starts IPOPT next to the grid's own optimum. That optimum lies
+        # above the exact tf (switches fall inside intervals), hence the bound with slack.
         failed = direct.message
         tf_max = max(float(feedback.tf), 1.1 * float(optimal.tf))
         start = time.perf_counter()

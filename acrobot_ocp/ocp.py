@@ -777,8 +777,9 @@ def solve_min_time(
         Warm start. A feedback ``Trajectory`` (``t``, ``z``, ``u``, ``tf``, optionally ``arcs``
         and ``sample``) is sampled at the scaled nodes and gives the default ``tf_max`` (its
         final time, which it proves feasible); an optimal solution's ``trajectory``
-        (:class:`~acrobot_ocp.optimal.OptimalTrajectory`) serves the same way. ``None``: the
-        feedback law is simulated for an
+        (:class:`~acrobot_ocp.optimal.OptimalTrajectory`) serves too, with an explicit
+        ``tf_max`` (the grid's optimum lies above the exact one). ``None``: the feedback law
+        is simulated for an
         :class:`~acrobot_ocp.dynamics.Acrobot`; other models get a constant guess and need
         ``tf_max``.
     N : int
