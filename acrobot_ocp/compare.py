@@ -268,11 +268,21 @@ def compare_case(problem: Problem, *, N: int | None = None, seed: int = 0) -> Ca
         failed = direct.message
         tf_max = max(float(feedback.tf), 1.1 * float(optimal.tf))
         start = time.perf_counter()
-        retry = solve_min_time(problem, guess=optimal.trajectory, N=N, tf_max=tf_max)
+        try:
+            retry = solve_min_time(problem, guess=optimal.trajectory, N=N, tf_max=tf_max)
+        except (ValueError, RuntimeError) as exc:  # keep the work done: report, don't raise
+            retry = None
+            notes.append(f"direct retry from the optimal solution raised: {exc}")
         times["direct"] += time.perf_counter() - start
-        if retry.success:
+        if retry is not None and retry.success:
             direct = retry
             notes.append(f"direct: solved from the optimal solution (from the feedback: {failed})")
+            if direct.tf > feedback.tf:
+                notes.append(
+                    f"the grid's optimum ({direct.tf:.6g} s) is slower than the feedback law"
+                )
+        elif retry is not None:
+            notes.append(f"direct retry from the optimal solution failed too: {retry.message}")
     if not feedback.success:
         problems.append(f"feedback: {feedback.message}")
     if not direct.success:

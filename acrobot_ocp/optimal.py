@@ -624,14 +624,16 @@ def solve_switching_times(
         Run the Newton polish with the accurate integration (otherwise the search result is
         returned).
     max_failures : int
-        Give up after this many rounds IPOPT did not solve (infeasible in the box, or out of
-        iterations) without halving the constraint violation. Such walks were a third of
+        Give up after this many rounds (in total) IPOPT did not solve -- infeasible in the box,
+        or out of iterations -- without halving the smallest constraint violation ``max |g|``
+        seen so far (at the start or after an unsolved round). Such walks were a third of
         the search time on the 23 cases of ``problems/``; a limit of 2 lost a case's best
         optimum on 1 of the first 37 points of ``sweeps/gap_map_400.toml``, 3 did not.
     nu : sequence of float, shape (ng,), optional
-        Multiplier of a solution on the ``h_search`` grid given by ``durations`` (e.g. an
-        earlier search, or a polished solution with ``h_search`` its step): the search is
-        skipped and only the polish is run from there.
+        Multiplier of a KKT point close to ``durations`` (an earlier search's, or a polished
+        solution's): the search is skipped and only the Newton polish runs from there, with
+        its chord Hessian on the ``h_search`` grid. The structure must be clean (alternating
+        controls, positive durations); the status is ``"warm_start"`` when not polished.
 
     Returns
     -------
@@ -662,14 +664,17 @@ def solve_switching_times(
         nu = np.asarray(nu, dtype=float).reshape(-1)
         if nu.size != ng or not np.all(np.isfinite(nu)):
             raise ValueError(f"nu must be finite with one entry per terminal constraint, got {nu}")
-        if not all(d > 0.0 for d in ds):
-            raise ValueError(f"a warm start needs positive durations, got {ds}")
+        if not all(d > 0.0 for d in ds) or _clean_structure(controls, ds, 0.0)[2]:
+            raise ValueError(
+                "a warm start needs positive durations and alternating controls, "
+                f"got {controls} and {ds}"
+            )
     nx = int(problem.model.nx)
     iterations = failures = 0
     removed = 0
     notes: list[str] = []
     if warm:
-        status = _IPOPT_OK[0]
+        status = "warm_start"
     else:
         controls, ds, r = _clean_structure(controls, ds, 0.0)
         removed += r
@@ -679,6 +684,8 @@ def solve_switching_times(
     if controls and not warm:
         z_end = _arc_states(problem, controls, d_sol, steps, stages)[-1]
         reference = float(np.max(np.abs(np.array(g_fun(z_end)))))
+        if not math.isfinite(reference):
+            reference = math.inf
     for _ in range(0 if warm else max_rounds):
         if not controls:
             break
@@ -689,10 +696,12 @@ def solve_switching_times(
         iterations += it
         tf = float(np.sum(d_sol))
         if status not in _IPOPT_OK:
-            failures += violation > 0.5 * reference
-            reference = min(reference, violation)
+            # A NaN violation (IPOPT's invalid numbers) counts as no progress.
+            failures += not (violation <= 0.5 * reference)
+            if violation < reference:
+                reference = violation
             if failures >= max_failures:
-                notes.append(f"gave up after {failures} unsolved round(s)")
+                notes.append(f"gave up: {failures} unsolved round(s) without halving max |g|")
                 break
             if on_box and iterations < 3 * max_iter:
                 ds = list(d_sol)  # infeasible inside the box: move the box towards feasibility
@@ -727,7 +736,7 @@ def solve_switching_times(
             "every arc collapsed: no bang-bang structure left",
         )  # fmt: skip
     hess = None
-    if polish and status in _IPOPT_OK:
+    if polish and (status in _IPOPT_OK or status == "warm_start"):
         fine = _steps_for(d_sol, h_max)
         d_new, nu_new, hess, it, _, _, nstatus = _kkt_newton(
             problem, controls, d_sol, nu, fine, stages, hess_steps=steps, tol=tol
@@ -1260,7 +1269,8 @@ class OptimalResult:
         See :func:`second_order_check` (``verdict``, ``min_eigenvalue``, ``strict_bang_bang``).
     local_optima : tuple of dict
         Every distinct local optimum of the multi-start search: ``tf``, ``signature``,
-        ``arc_controls``, ``switch_times``, ``sources`` (starts that reached it), ``best``.
+        ``arc_controls``, ``switch_times``, ``durations``, ``nu`` (the multiplier on the search
+        grid), ``sources`` (starts that reached it), ``best``.
     stage_times : dict
         Wall time per stage, s (``feedback``, ``direct``, ``structure``, ``search``,
         ``switching_time``, ``indirect``, ``second_order``, ``doubling``, ``pmp``).

@@ -41,6 +41,9 @@ def test_double_integrator_chain_exact():
     # H = -1 normalisation: lam = (1, 1 - t).
     assert result.lam0 == pytest.approx([1.0, 1.0], abs=1e-9)
     assert result.tf_switching_time == pytest.approx(result.tf_indirect, abs=1e-10)
+    # The accurate solve starts Newton from the search optimum: no IPOPT iteration (the
+    # double integrator is integrated exactly, so Newton has nothing left to do).
+    assert result.sto.iterations == 0, result.sto.message
     assert result.tf_doubling_change <= 1e-10
     assert result.second_order["verdict"] == "strict_local_minimum"
     assert result.second_order["tangent_dim"] == 0
@@ -187,7 +190,8 @@ def test_search_gives_up_after_unsolved_rounds():
     free = solve_switching_times(problem, controls, durations, polish=False, max_failures=99)
     assert not free.success and free.iterations > 600 and free.tf > 14.0
     given_up = solve_switching_times(problem, controls, durations, polish=False)
-    assert not given_up.success and "gave up after 3 unsolved round(s)" in given_up.message
+    assert not given_up.success
+    assert "gave up: 3 unsolved round(s) without halving" in given_up.message
     assert given_up.iterations < 0.6 * free.iterations
     with pytest.raises(ValueError, match="max_failures"):
         solve_switching_times(problem, controls, durations, max_failures=0)
@@ -221,8 +225,12 @@ def test_warm_start_rejects_a_wrong_multiplier():
     problem = load_problem("table1_case3.toml")
     with pytest.raises(ValueError, match="nu must be finite"):
         solve_switching_times(problem, [4.0, -4.0], [1.2, 1.2], nu=[1.0, 2.0])
-    with pytest.raises(ValueError, match="positive durations"):
+    with pytest.raises(ValueError, match="positive durations and alternating controls"):
         solve_switching_times(problem, [4.0, -4.0], [1.2, 0.0], nu=[1.0])
+    with pytest.raises(ValueError, match="alternating controls"):
+        solve_switching_times(problem, [4.0, 4.0, -4.0], [0.6, 0.6, 1.2], nu=[1.0])
+    unpolished = solve_switching_times(problem, [4.0, -4.0], [1.24, 1.15], nu=[1.0], polish=False)
+    assert unpolished.status == "warm_start" and not unpolished.success
 
 
 def test_failed_polish_is_not_a_success(monkeypatch):
