@@ -251,18 +251,30 @@ def _sto_gradient(
     xs = _arc_states(problem, controls, d, steps, stages)
     g, G = (np.array(v) for v in g_G(xs[-1]))
     g = g.reshape(-1)
+    A = np.array([_adjoint_sweep(problem, controls, d, steps, stages, xs, row)[1] for row in G])
+    return g, A.reshape(g.size, len(steps)), xs
+
+
+def _adjoint_sweep(
+    problem: Problem,
+    controls: Sequence[float],
+    d: np.ndarray,
+    steps: tuple[int, ...],
+    stages: int,
+    xs: Sequence[np.ndarray],
+    seed: np.ndarray,
+) -> tuple[list[np.ndarray], np.ndarray]:
+    """Reverse sweep of ``seed^T z(tf)`` over the arcs from the arc states ``xs``: the adjoints
+    of ``x_0 .. x_m`` (``m + 1`` vectors) and the derivatives in the durations, ``(m,)``."""
     nx, m = int(problem.model.nx), len(steps)
-    A = np.zeros((g.size, m))
-    for i in range(g.size):
-        a = G[i]
-        for k in reversed(range(m)):
-            r = np.array(
-                _arc_derivatives(problem.model, steps[k], stages).adjoint(
-                    xs[k], d[k], controls[k], a
-                )
-            ).reshape(-1)
-            a, A[i, k] = r[:nx], r[nx]
-    return g, A, xs
+    adjoints = [np.asarray(seed, dtype=float)]
+    dd = np.zeros(m)
+    for k in reversed(range(m)):
+        arc = _arc_derivatives(problem.model, steps[k], stages)
+        r = np.array(arc.adjoint(xs[k], d[k], controls[k], adjoints[0])).reshape(-1)
+        adjoints.insert(0, r[:nx])
+        dd[k] = r[nx]
+    return adjoints, dd
 
 
 def _sto_hessian(
@@ -288,10 +300,7 @@ def _sto_hessian(
     xs = _arc_states(problem, controls, d, steps, stages)
     G = np.array(g_G(xs[-1])[1])
     W = np.array(g_W(xs[-1], nu))
-    adjoints = [G.T @ nu]
-    for k in reversed(range(m)):
-        r = np.array(arcs[k].adjoint(xs[k], d[k], controls[k], adjoints[0])).reshape(-1)
-        adjoints.insert(0, r[:nx])
+    adjoints, _ = _adjoint_sweep(problem, controls, d, steps, stages, xs, G.T @ nu)
     # adjoints[k] is the adjoint of x_k (k = 0..m); arc k is seeded with adjoints[k + 1].
     Hm = np.zeros((m, m))
     for j in range(m):
