@@ -30,8 +30,12 @@ surface and the double integrator with the target ``z = 0``.
 from __future__ import annotations
 
 import math
+import multiprocessing
+import os
 import time
 from collections.abc import Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
@@ -1430,6 +1434,40 @@ def _repair(traj: OptimalTrajectory) -> tuple[list[float], list[float]] | None:
     return new_u, new_d
 
 
+# ------------------------------------------------------------------ parallel search (forked)
+#: The problem and step bounds of the search, in a forked search worker only (set by its
+#: initializer): the model's compiled CasADi functions cannot be pickled cheaply, and a fork
+#: inherits them -- with every solver built so far -- for free.
+_WORKER: dict[str, Any] = {}
+
+
+def _search_worker_init(problem: Problem, h_max: float, h_search: float) -> None:
+    import signal
+
+    # A CLI's SIGTERM handler (raise KeyboardInterrupt) is inherited: a worker should die.
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    _WORKER.update(problem=problem, h_max=h_max, h_search=h_search)
+
+
+def _search_in_worker(job: tuple[list[float], list[float]]) -> SwitchingTimeSolution:
+    controls, durations = job
+    return solve_switching_times(
+        _WORKER["problem"], controls, durations, h_max=_WORKER["h_max"],
+        h_search=_WORKER["h_search"], polish=False,
+    )  # fmt: skip
+
+
+def _default_processes() -> int:
+    """The usable CPUs where forking is safe (see :func:`~acrobot_ocp._fork.fork_is_safe`),
+    except inside another pool's worker (a sweep's processes already use every core)."""
+    from ._fork import fork_is_safe
+
+    if multiprocessing.parent_process() is not None or not fork_is_safe():
+        return 1
+    usable = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    return len(usable) if usable else (os.cpu_count() or 1)
+
+
 def _setting(problem: Problem, key: str, given: Any, default: Any) -> Any:
     if given is not None:
         return given
@@ -1453,6 +1491,7 @@ def refine(
     neighbours: bool = True,
     max_rounds: int | None = None,
     explore_margin: float | None = None,
+    processes: int | None = None,
 ) -> OptimalResult:
     """The true time-optimal solution: structure -> switching times -> indirect -> checks.
 
@@ -1494,6 +1533,13 @@ def refine(
         (default 0: only the best, a greedy descent). A margin of 0.05 with 6 rounds found
         better optima on 3 of the 20 cases of ``problems/random20.toml`` (up to 3.8 % faster)
         at about four times the search cost.
+    processes : int
+        Forked processes that solve the starts of one search round at once. Default: the
+        usable CPUs where a fork is safe (Linux, no other thread such as a Jupyter kernel's,
+        no OpenMP runtime), else 1, and 1 inside another pool's worker. The starts of a
+        round are independent and recorded in their order, so the result is the same for
+        any number; on 2 cores the search runs 1.3-1.9x faster. Should a worker die, the
+        search goes on in this process.
 
     Returns
     -------
@@ -1511,6 +1557,14 @@ def refine(
         raise ValueError(f"max_rounds must be an integer, got {rounds!r}")
     max_rounds = int(rounds)
     explore_margin = float(_setting(problem, "explore_margin", explore_margin, 0.0))
+    processes = _setting(problem, "processes", processes, None)
+    if processes is None:
+        processes = _default_processes()
+    if isinstance(processes, bool) or not float(processes).is_integer() or processes < 1:
+        raise ValueError(f"processes must be a positive integer, got {processes!r}")
+    processes = int(processes)
+    if processes > 1 and "fork" not in multiprocessing.get_all_start_methods():
+        raise ValueError(f"processes > 1 needs the fork start method, got {processes}")
     if n_starts < 0 or max_arcs < 1:
         raise ValueError(f"n_starts must be >= 0 and max_arcs >= 1, got {n_starts}, {max_arcs}")
     if max_rounds < 0 or not (math.isfinite(explore_margin) and explore_margin >= 0.0):
@@ -1585,38 +1639,50 @@ def refine(
     optima: dict[tuple[str, int], dict[str, Any]] = {}
     tried: set[tuple[str, tuple[float, ...]]] = set()
 
-    def run(
-        label: str, controls: list[float], durations: list[float]
-    ) -> SwitchingTimeSolution | None:
-        if not controls or len(controls) > max_arcs or sum(durations) <= 0.0:
-            return None
-        key = (_signature(controls), tuple(np.round(durations, 3)))
-        if key in tried:
-            return None
-        tried.add(key)
-        sol = solve_switching_times(
-            problem, controls, durations, h_max=h_max, h_search=h_search, polish=False
-        )
-        if not sol.success or not np.isfinite(sol.tf):
-            return sol
-        okey = (_signature(sol.arc_controls), round(sol.tf * 1e6))
-        entry = optima.setdefault(
-            okey,
-            {
-                "tf": sol.tf,
-                "signature": okey[0],
-                "arc_controls": list(sol.arc_controls),
-                "switch_times": sol.switch_times.tolist(),
-                "durations": sol.durations.tolist(),
-                "nu": sol.nu.tolist(),
-                "sources": [],
-            },
-        )
-        entry["sources"].append(label)
-        return sol
+    pool: ProcessPoolExecutor | None = None
 
-    for label, u, d in starts:
-        run(label, u, d)
+    def run_all(candidates: Sequence[tuple[str, list[float], list[float]]]) -> None:
+        """Solve the untried ones of ``candidates`` (in ``pool`` if there is one) and record
+        their optima in the candidates' order: the search is the same however it runs."""
+        nonlocal pool
+        jobs = []
+        for label, controls, durations in candidates:
+            if not controls or len(controls) > max_arcs or sum(durations) <= 0.0:
+                continue
+            key = (_signature(controls), tuple(np.round(durations, 3)))
+            if key not in tried:
+                tried.add(key)
+                jobs.append((label, controls, durations))
+        solutions = None
+        if pool is not None and len(jobs) > 1:
+            try:
+                solutions = list(pool.map(_search_in_worker, [(j[1], j[2]) for j in jobs]))
+            except BrokenProcessPool as exc:
+                notes.append(f"a search worker died ({exc}); the search went on in this process")
+                pool.shutdown(wait=False, cancel_futures=True)
+                pool = None
+        if solutions is None:
+            solutions = [
+                solve_switching_times(problem, u, d, h_max=h_max, h_search=h_search, polish=False)
+                for _, u, d in jobs
+            ]
+        for (label, _, _), sol in zip(jobs, solutions, strict=True):
+            if not sol.success or not np.isfinite(sol.tf):
+                continue
+            okey = (_signature(sol.arc_controls), round(sol.tf * 1e6))
+            entry = optima.setdefault(
+                okey,
+                {
+                    "tf": sol.tf,
+                    "signature": okey[0],
+                    "arc_controls": list(sol.arc_controls),
+                    "switch_times": sol.switch_times.tolist(),
+                    "durations": sol.durations.tolist(),
+                    "nu": sol.nu.tolist(),
+                    "sources": [],
+                },
+            )
+            entry["sources"].append(label)
 
     def best_entry() -> dict[str, Any] | None:
         return min(optima.values(), key=lambda e: e["tf"]) if optima else None
@@ -1625,34 +1691,46 @@ def refine(
     explored: set[tuple[str, int]] = set()
     # Should no start reach an optimum, the starts themselves are explored, in their order.
     seeds = list(starts)
-    for _round in range(max_rounds):
-        # Descent over structures: explore around the best unexplored optimum within the margin
-        # of the best one (a near-best optimum is often one move away from a better basin).
-        best = best_entry()
-        if best is None:
-            if not seeds:
-                break
-            label, base_u, base_d = seeds.pop(0)
-            name = f"the {label} start"
-        else:
-            ranked = sorted(optima.items(), key=lambda kv: kv[1]["tf"])
-            todo = [
-                (key, e)
-                for key, e in ranked
-                if key not in explored and e["tf"] <= best["tf"] * (1.0 + explore_margin)
-            ]
-            if not todo:
-                break
-            key, base = todo[0]
-            explored.add(key)
-            base_u, base_d = base["arc_controls"], base["durations"]
-            name = f"{base['signature']} ({base['tf']:.4f} s)"
-        if neighbours:
-            for label, u, d in _neighbours(base_u, base_d):
-                run(f"{label} of {name}", u, d)
-        for j in range(n_starts):
-            pert = np.asarray(base_d) * (1.0 + 0.2 * rng.standard_normal(len(base_d)))
-            run(f"perturbed #{j} of {name}", base_u, list(np.abs(pert)))
+    # The starts of a round run in forked workers; they live for the search only.
+    if processes > 1:
+        pool = ProcessPoolExecutor(
+            processes, mp_context=multiprocessing.get_context("fork"),
+            initializer=_search_worker_init, initargs=(problem, h_max, h_search),
+        )  # fmt: skip
+    try:
+        run_all(starts)
+        for _round in range(max_rounds):
+            # Descent over structures: explore around the best unexplored optimum within the margin
+            # of the best one (a near-best optimum is often one move away from a better basin).
+            best = best_entry()
+            if best is None:
+                if not seeds:
+                    break
+                label, base_u, base_d = seeds.pop(0)
+                name = f"the {label} start"
+            else:
+                ranked = sorted(optima.items(), key=lambda kv: kv[1]["tf"])
+                todo = [
+                    (key, e)
+                    for key, e in ranked
+                    if key not in explored and e["tf"] <= best["tf"] * (1.0 + explore_margin)
+                ]
+                if not todo:
+                    break
+                key, base = todo[0]
+                explored.add(key)
+                base_u, base_d = base["arc_controls"], base["durations"]
+                name = f"{base['signature']} ({base['tf']:.4f} s)"
+            moves = _neighbours(base_u, base_d) if neighbours else []
+            batch = [(f"{lab} of {name}", u, d) for lab, u, d in moves]
+            for j in range(n_starts):
+                pert = np.asarray(base_d) * (1.0 + 0.2 * rng.standard_normal(len(base_d)))
+                batch.append((f"perturbed #{j} of {name}", base_u, list(np.abs(pert))))
+            run_all(batch)
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+            pool = None
     timed("search", t0)
 
     # ---- accurate solution of the best structure, indirect polish, checks (repair on failure)
@@ -1708,7 +1786,7 @@ def refine(
             break
         t0 = time.perf_counter()
         before = len(optima)
-        run("repair", *fix)
+        run_all([("repair", *fix)])
         timed("search", t0)
         notes.append("lam4 had the wrong sign inside an arc: an opposite arc was inserted")
         new_best = best_entry()

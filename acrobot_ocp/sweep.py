@@ -843,27 +843,16 @@ def _iter_serial(fn, todo):
 
 
 def _process_context():
-    """``fork`` when it is safe, else ``spawn``.
+    """``fork`` when it is safe (:func:`~acrobot_ocp._fork.fork_is_safe`), else ``spawn``.
 
     A forked worker inherits the parent's built models (the sympy derivation and code
-    generation take seconds per process), but fork is only safe when no other Python thread
-    exists (tqdm's monitor, a Dask client or a Jupyter kernel's threads may hold a lock at the
-    fork and deadlock the child) and no OpenMP runtime is loaded (GNU OpenMP pools do not
-    survive a fork). OpenBLAS's native threads are fork-safe (it re-creates them in the child
-    with ``pthread_atfork``). Anywhere else, spawned workers rebuild the model once each.
+    generation take seconds per process); spawned workers rebuild the model once each.
     """
     import multiprocessing
-    import threading
 
-    if threading.active_count() == 1 and "fork" in multiprocessing.get_all_start_methods():
-        try:
-            with open("/proc/self/maps") as fh:
-                maps = fh.read()
-        except OSError:  # not Linux: do not guess
-            maps = "libgomp"
-        if "libgomp" not in maps and "libiomp" not in maps:
-            return multiprocessing.get_context("fork")
-    return multiprocessing.get_context("spawn")
+    from ._fork import fork_is_safe
+
+    return multiprocessing.get_context("fork" if fork_is_safe() else "spawn")
 
 
 def _worker_init() -> None:

@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from acrobot_ocp import load_problems
 from acrobot_ocp.ocp import solve_min_time
-from acrobot_ocp.optimal import refine
+from acrobot_ocp.optimal import _default_processes, refine
 from acrobot_ocp.simulate import simulate
 from benchmarks._harness import machine_header, markdown_table
 
@@ -41,7 +41,7 @@ STAGES = (
 )
 
 
-def _case(problem):
+def _case(problem, processes):
     t0 = time.perf_counter()
     fb = simulate(problem)
     t_fb = time.perf_counter() - t0
@@ -49,7 +49,7 @@ def _case(problem):
     direct = solve_min_time(problem, guess=fb, N=100)
     t_direct = time.perf_counter() - t0
     t0 = time.perf_counter()
-    res = refine(problem, direct, feedback=fb, seed=0)
+    res = refine(problem, direct, feedback=fb, seed=0, processes=processes)
     t_refine = time.perf_counter() - t0
     stages = dict(res.stage_times)
     stages["feedback"] = t_fb
@@ -61,13 +61,13 @@ def _fmt(times) -> str:
     return "[" + ", ".join(f"{t:.6f}" for t in times) + "]"
 
 
-def main(quick: bool = False) -> str:
+def main(quick: bool = False, processes: int | None = None) -> str:
     suites = ["table1.toml"] if quick else ["table1.toml", "random20.toml"]
     timing_rows, answer_rows = [], []
     totals, refines, chain_no_direct = [], [], []
     for suite in suites:
         for problem in load_problems([suite]):
-            fb, direct, res, stages, total, t_refine = _case(problem)
+            fb, direct, res, stages, total, t_refine = _case(problem, processes)
             totals.append(total)
             refines.append(t_refine)
             chain_no_direct.append(total - stages["direct"])
@@ -104,6 +104,7 @@ def main(quick: bool = False) -> str:
         "## Time-optimal chain (bench_optimal)",
         "",
         machine_header(),
+        f"Search processes: {processes or _default_processes()} (forked; 1 = serial search).",
         "",
         "Wall time per case, s, by stage (one run per case; the first case includes the",
         "construction of the cached CasADi graphs). `refine/direct` is the refinement's time",
@@ -141,4 +142,8 @@ def main(quick: bool = False) -> str:
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="Table I only")
-    print(main(quick=parser.parse_args().quick))
+    parser.add_argument(
+        "--processes", type=int, help="search processes (default: refine's, the usable CPUs)"
+    )
+    args = parser.parse_args()
+    print(main(quick=args.quick, processes=args.processes))

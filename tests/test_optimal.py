@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import os
 
 import numpy as np
 import pytest
@@ -100,6 +101,47 @@ def test_refine_is_deterministic_for_a_seed():
     assert [o["tf"] for o in a.local_optima] == [o["tf"] for o in b.local_optima]
 
 
+def _die(job):
+    os._exit(3)  # a search worker killed (out of memory, a signal): no result, no exception
+
+
+@pytest.mark.parametrize("name", ["table1_case3.toml", "table1_case2.toml"])
+def test_forked_search_gives_the_serial_result(monkeypatch, name):
+    """The rounds' starts run in forked workers and are recorded in their order: the result,
+    every local optimum and where it came from, is the serial one to the last bit."""
+    import acrobot_ocp.optimal as optimal
+
+    maps = []
+
+    class Spy(optimal.ProcessPoolExecutor):
+        def map(self, fn, *iterables, **kwargs):
+            jobs = list(iterables[0])
+            maps.append(len(jobs))
+            return super().map(fn, jobs, **kwargs)
+
+    problem = load_problem(name)
+    checks = {"check_doubling": False, "verify_pmp": False}
+    serial = refine(problem, processes=1, **checks)
+    monkeypatch.setattr(optimal, "ProcessPoolExecutor", Spy)
+    forked = refine(problem, processes=2, **checks)
+    assert maps and min(maps) >= 2, maps
+    assert forked.tf == serial.tf and forked.status == serial.status == "optimal"
+    assert np.array_equal(forked.switch_times, serial.switch_times)
+    assert forked.local_optima == serial.local_optima
+
+
+def test_a_dead_search_worker_costs_time_not_the_result(monkeypatch):
+    import acrobot_ocp.optimal as optimal
+
+    problem = _di((0.3, 0.4))
+    serial = refine(problem, processes=1)
+    monkeypatch.setattr(optimal, "_search_in_worker", _die)
+    result = refine(problem, processes=2)
+    assert result.message.count("a search worker died") == 1, result.message
+    assert result.tf == serial.tf and result.status == "optimal"
+    assert result.local_optima == serial.local_optima
+
+
 def test_neighbour_structures():
     nb = _neighbours([1.0, -1.0, 1.0], [1.0, 2.0, 1.0])
     labels = [n[0] for n in nb]
@@ -119,6 +161,8 @@ def test_invalid_input():
         refine(_di(), explore_margin=float("nan"))
     with pytest.raises(ValueError, match="max_rounds"):
         refine(_di(), max_rounds=-1)
+    with pytest.raises(ValueError, match="processes must be a positive integer"):
+        refine(_di(), processes=0)
 
 
 # ---------------------------------------------------------------------------- the acrobot
@@ -213,7 +257,7 @@ def test_search_explores_the_starts_when_none_reaches_an_optimum(monkeypatch):
         return original(problem, controls, durations, **kwargs)
 
     monkeypatch.setattr(optimal, "solve_switching_times", first_two_fail)
-    result = refine(_di())
+    result = refine(_di(), processes=1)  # the calls are counted in this process
     assert len(calls) > 2
     assert result.status == "optimal", result.message
     assert result.tf == pytest.approx(2.0, abs=1e-10)
