@@ -142,6 +142,28 @@ def test_a_dead_search_worker_costs_time_not_the_result(monkeypatch):
     assert result.local_optima == serial.local_optima
 
 
+def test_no_forked_search_inside_a_pool_worker_or_beside_a_thread():
+    """A sweep's worker processes already use every core, and a fork beside another thread
+    (a Jupyter kernel's, a progress bar's) can deadlock the child: the search runs serially."""
+    import multiprocessing
+    import threading
+    from concurrent.futures import ProcessPoolExecutor
+
+    import acrobot_ocp.optimal as optimal
+
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork")) as pool:
+        assert pool.submit(optimal._default_processes).result() == 1
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait)
+    other.start()
+    try:
+        assert optimal._default_processes() == 1
+    finally:
+        stop.set()
+        other.join()
+    assert optimal._default_processes() == len(os.sched_getaffinity(0))
+
+
 def test_neighbour_structures():
     nb = _neighbours([1.0, -1.0, 1.0], [1.0, 2.0, 1.0])
     labels = [n[0] for n in nb]
