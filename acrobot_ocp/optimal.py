@@ -699,6 +699,7 @@ def solve_switching_times(
         reference = float(np.max(np.abs(np.array(g_fun(z_end)))))
         if not math.isfinite(reference):
             reference = math.inf
+    stale = False  # the structure changed after the last solve (a collapse or a truncation)
     for _ in range(0 if warm else max_rounds):
         if not controls:
             break
@@ -706,6 +707,7 @@ def solve_switching_times(
         d_sol, nu, status, it, on_box, violation = _solve_in_box(
             problem, controls, np.asarray(ds), steps, stages, trust, search_tol, max_iter
         )
+        stale = False
         iterations += it
         tf = float(np.sum(d_sol))
         if status not in _IPOPT_OK:
@@ -727,13 +729,13 @@ def solve_switching_times(
         if r:
             removed += r
             notes.append(f"{r} arc(s) collapsed or merged")
-            controls, ds = new_u, new_d
+            controls, ds, stale = new_u, new_d, True
             continue
         cut = _first_crossing(problem, controls, d_sol, h_search, stages)
         if cut is not None:
             notes.append(f"crossed g = 0 early: truncated to {len(cut[0])} arc(s)")
             removed += len(controls) - len(cut[0])
-            controls, ds = cut
+            (controls, ds), stale = cut, True
             continue
         if on_box:
             ds = list(d_sol)  # the box held the solution back: move it
@@ -742,6 +744,9 @@ def solve_switching_times(
     else:
         if not warm:
             notes.append(f"search stopped after {max_rounds} rounds")
+    if stale and controls:
+        # No round was left to solve the changed structure: report it, unsolved.
+        status, d_sol, steps = "not_solved", np.asarray(ds), _steps_for(ds, h_search)
     if not controls:
         return SwitchingTimeSolution(
             (), np.zeros(0), math.nan, np.zeros(0), np.zeros(0), np.full(nx, math.nan),

@@ -287,6 +287,20 @@ def test_search_explores_the_starts_when_none_reaches_an_optimum(monkeypatch):
     assert any(src.endswith("of the default +- start") for src in sources), sources
 
 
+def test_a_structure_changed_in_the_last_round_is_reported_unsolved():
+    """From three arcs the double integrator's search collapses one; when that happens in
+    the last allowed round, the result describes the new structure, unsolved (it raised an
+    IndexError: the polish ran on the old durations with the new controls)."""
+    outcomes = set()
+    for rounds in range(1, 7):
+        sol = solve_switching_times(_di(), [1.0, -1.0, 1.0], [0.5, 1.0, 0.3], max_rounds=rounds)
+        assert len(sol.durations) == len(sol.arc_controls) == len(sol.steps)
+        if sol.status == "not_solved":
+            assert not sol.success and "collapsed" in sol.message, sol.message
+        outcomes.add(sol.status)
+    assert {"not_solved", "converged"} <= outcomes, outcomes
+
+
 def test_warm_start_rejects_a_wrong_multiplier():
     problem = load_problem("table1_case3.toml")
     with pytest.raises(ValueError, match="nu must be finite"):
