@@ -1,4 +1,5 @@
-"""Whether a forked worker process is safe to start here (the sweep's pool, the search's)."""
+"""Forked worker processes: whether one is safe to start here, and how to stop a pool's at once
+(the sweep's pool and the optimal search's)."""
 
 from __future__ import annotations
 
@@ -23,3 +24,16 @@ def fork_is_safe() -> bool:
     except OSError:  # not Linux: do not guess
         return False
     return "libgomp" not in maps and "libiomp" not in maps
+
+
+def terminate_workers(pool: object) -> None:
+    """Terminate a process pool's workers now (public API from Python 3.14 on): on an
+    interrupt, ``shutdown`` alone would wait for every running task."""
+    terminate = getattr(pool, "terminate_workers", None)
+    if terminate is not None:
+        terminate()
+        return
+    # Before 3.14 the worker processes are only reachable through this attribute.
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        if proc.is_alive():
+            proc.terminate()

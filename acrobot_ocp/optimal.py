@@ -29,9 +29,11 @@ surface and the double integrator with the target ``z = 0``.
 
 from __future__ import annotations
 
+import ctypes
 import math
 import multiprocessing
 import os
+import signal
 import time
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -43,6 +45,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from ._fork import fork_is_safe, terminate_workers
 from .io import to_plain
 from .problem import Problem
 
@@ -747,6 +750,7 @@ def solve_switching_times(
     if stale and controls:
         # No round was left to solve the changed structure: report it, unsolved.
         status, d_sol, steps = "not_solved", np.asarray(ds), _steps_for(ds, h_search)
+        nu = np.full(ng, math.nan)  # the last multiplier belongs to the old structure
     if not controls:
         return SwitchingTimeSolution(
             (), np.zeros(0), math.nan, np.zeros(0), np.zeros(0), np.full(nx, math.nan),
@@ -1446,15 +1450,28 @@ def _repair(traj: OptimalTrajectory) -> tuple[list[float], list[float]] | None:
 _WORKER: dict[str, Any] = {}
 
 
-def _search_worker_init(problem: Problem, h_max: float, h_search: float) -> None:
-    import signal
+def _search_worker_init(problem: Problem, h_max: float, h_search: float, parent: int) -> None:
+    """Set up a forked search worker: the search's problem, and the signals of a worker.
 
-    # A CLI's SIGTERM handler (raise KeyboardInterrupt) is inherited: a worker should die.
+    Ctrl-C reaches the whole process group: the parent stops the workers (see
+    :func:`refine`), so a worker ignores it instead of printing a traceback. A CLI's SIGTERM
+    handler (raise KeyboardInterrupt) is inherited by the fork: a worker should just die.
+    And it dies with the parent (Linux ``PR_SET_PDEATHSIG``): killed, the parent could not
+    stop it, and the worker would wait on the task queue forever (it holds its write end).
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    try:
+        ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # 1 = PR_SET_PDEATHSIG
+    except (AttributeError, OSError):  # no prctl: the parent's interrupt handling remains
+        pass
+    if os.getppid() != parent:  # the parent died before prctl took effect
+        os._exit(0)
     _WORKER.update(problem=problem, h_max=h_max, h_search=h_search)
 
 
 def _search_in_worker(job: tuple[list[float], list[float]]) -> SwitchingTimeSolution:
+    """One start of the search, ``(arc controls, durations)``, in a forked worker."""
     controls, durations = job
     return solve_switching_times(
         _WORKER["problem"], controls, durations, h_max=_WORKER["h_max"],
@@ -1464,9 +1481,7 @@ def _search_in_worker(job: tuple[list[float], list[float]]) -> SwitchingTimeSolu
 
 def _default_processes() -> int:
     """The usable CPUs where forking is safe (see :func:`~acrobot_ocp._fork.fork_is_safe`),
-    except inside another pool's worker (a sweep's processes already use every core)."""
-    from ._fork import fork_is_safe
-
+    else 1, and 1 in any multiprocessing child (a sweep's workers already use every core)."""
     if multiprocessing.parent_process() is not None or not fork_is_safe():
         return 1
     usable = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
@@ -1538,13 +1553,15 @@ def refine(
         (default 0: only the best, a greedy descent). A margin of 0.05 with 6 rounds found
         better optima on 3 of the 20 cases of ``problems/random20.toml`` (up to 3.8 % faster)
         at about four times the search cost.
-    processes : int
-        Forked processes that solve the starts of one search round at once. Default: the
-        usable CPUs where a fork is safe (Linux, no other thread such as a Jupyter kernel's,
-        no OpenMP runtime), else 1, and 1 inside another pool's worker. The starts of a
-        round are independent and recorded in their order, so the result is the same for
-        any number; on 2 cores the search runs 1.3-1.9x faster. Should a worker die, the
-        search goes on in this process.
+    processes : int, optional
+        Forked processes that solve the starts of one search round at once, at most one per
+        start of a round. Default: the usable CPUs where a fork is safe (Linux, no other
+        thread such as a Jupyter kernel's, no OpenMP runtime), else 1, and 1 in any
+        multiprocessing child (a sweep's workers). An explicit number forks wherever the
+        fork start method exists. A start's solve depends only on its inputs (IPOPT builds
+        its algorithm afresh per call) and the solutions are recorded in the starts' order,
+        so the result is the same for any number; on 2 cores the search runs 1.3-1.9x
+        faster. Should a worker die or the fork fail, the search goes on in this process.
 
     Returns
     -------
@@ -1562,14 +1579,12 @@ def refine(
         raise ValueError(f"max_rounds must be an integer, got {rounds!r}")
     max_rounds = int(rounds)
     explore_margin = float(_setting(problem, "explore_margin", explore_margin, 0.0))
-    processes = _setting(problem, "processes", processes, None)
-    if processes is None:
-        processes = _default_processes()
-    if isinstance(processes, bool) or not float(processes).is_integer() or processes < 1:
-        raise ValueError(f"processes must be a positive integer, got {processes!r}")
-    processes = int(processes)
-    if processes > 1 and "fork" not in multiprocessing.get_all_start_methods():
-        raise ValueError(f"processes > 1 needs the fork start method, got {processes}")
+    if processes is not None:
+        if isinstance(processes, bool) or not float(processes).is_integer() or processes < 1:
+            raise ValueError(f"processes must be a positive integer, got {processes!r}")
+        processes = int(processes)
+        if processes > 1 and "fork" not in multiprocessing.get_all_start_methods():
+            raise ValueError(f"processes > 1 needs the fork start method, got {processes}")
     if n_starts < 0 or max_arcs < 1:
         raise ValueError(f"n_starts must be >= 0 and max_arcs >= 1, got {n_starts}, {max_arcs}")
     if max_rounds < 0 or not (math.isfinite(explore_margin) and explore_margin >= 0.0):
@@ -1662,9 +1677,9 @@ def refine(
         if pool is not None and len(jobs) > 1:
             try:
                 solutions = list(pool.map(_search_in_worker, [(j[1], j[2]) for j in jobs]))
-            except BrokenProcessPool as exc:
-                notes.append(f"a search worker died ({exc}); the search went on in this process")
-                pool.shutdown(wait=False, cancel_futures=True)
+            except (BrokenProcessPool, OSError) as exc:  # a worker died, or no fork possible
+                notes.append(f"search workers lost ({exc}); the search went on in this process")
+                pool.shutdown(cancel_futures=True)
                 pool = None
         if solutions is None:
             solutions = [
@@ -1696,11 +1711,14 @@ def refine(
     explored: set[tuple[str, int]] = set()
     # Should no start reach an optimum, the starts themselves are explored, in their order.
     seeds = list(starts)
-    # The starts of a round run in forked workers; they live for the search only.
-    if processes > 1:
+    # The starts of a round run in forked workers; they live for the search only. A fork
+    # starts every worker at once: no more than a round has starts (6 moves + perturbations).
+    widest = max(len(starts), (6 if neighbours else 0) + n_starts)
+    workers = min(processes if processes is not None else _default_processes(), widest)
+    if workers > 1:
         pool = ProcessPoolExecutor(
-            processes, mp_context=multiprocessing.get_context("fork"),
-            initializer=_search_worker_init, initargs=(problem, h_max, h_search),
+            workers, mp_context=multiprocessing.get_context("fork"),
+            initializer=_search_worker_init, initargs=(problem, h_max, h_search, os.getpid()),
         )  # fmt: skip
     try:
         run_all(starts)
@@ -1732,6 +1750,10 @@ def refine(
                 pert = np.asarray(base_d) * (1.0 + 0.2 * rng.standard_normal(len(base_d)))
                 batch.append((f"perturbed #{j} of {name}", base_u, list(np.abs(pert))))
             run_all(batch)
+    except BaseException:
+        if pool is not None:  # an interrupt: stop the running solves instead of waiting
+            terminate_workers(pool)
+        raise
     finally:
         if pool is not None:
             pool.shutdown(cancel_futures=True)

@@ -864,22 +864,12 @@ def _worker_init() -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
-def _terminate_workers(pool) -> None:
-    """Terminate a process pool's workers (public API from Python 3.14 on)."""
-    terminate = getattr(pool, "terminate_workers", None)
-    if terminate is not None:
-        terminate()
-        return
-    # Before 3.14 the worker processes are only reachable through this attribute.
-    for proc in list((getattr(pool, "_processes", None) or {}).values()):
-        if proc.is_alive():
-            proc.terminate()
-
-
 def _iter_processes(fn, todo, workers):
     """Start the pool and submit every point now (before any progress-bar thread exists),
     then yield the results as they complete."""
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    from ._fork import terminate_workers
 
     pool = ProcessPoolExecutor(
         max_workers=min(workers, len(todo)),
@@ -908,7 +898,7 @@ def _iter_processes(fn, todo, workers):
                 # Interrupted (Ctrl-C, a kill turned into KeyboardInterrupt, an error): stop the
                 # running points now instead of waiting up to a point's duration for them;
                 # their rows are not written and a resume recomputes them.
-                _terminate_workers(pool)
+                terminate_workers(pool)
             pool.shutdown(wait=True, cancel_futures=True)
 
     return results()

@@ -104,7 +104,8 @@ def main(quick: bool = False, processes: int | None = None) -> str:
         "## Time-optimal chain (bench_optimal)",
         "",
         machine_header(),
-        f"Search processes: {processes or _default_processes()} (forked; 1 = serial search).",
+        f"Search processes: {processes if processes is not None else _default_processes()} "
+        "(forked; 1 = serial search).",
         "",
         "Wall time per case, s, by stage (one run per case; the first case includes the",
         "construction of the cached CasADi graphs). `refine/direct` is the refinement's time",

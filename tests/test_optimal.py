@@ -124,7 +124,7 @@ def test_forked_search_gives_the_serial_result(monkeypatch, name):
     serial = refine(problem, processes=1, **checks)
     monkeypatch.setattr(optimal, "ProcessPoolExecutor", Spy)
     forked = refine(problem, processes=2, **checks)
-    assert maps and min(maps) >= 2, maps
+    assert sum(maps) >= 6, maps  # at least one round of moves and perturbations went there
     assert forked.tf == serial.tf and forked.status == serial.status == "optimal"
     assert np.array_equal(forked.switch_times, serial.switch_times)
     assert forked.local_optima == serial.local_optima
@@ -137,12 +137,12 @@ def test_a_dead_search_worker_costs_time_not_the_result(monkeypatch):
     serial = refine(problem, processes=1)
     monkeypatch.setattr(optimal, "_search_in_worker", _die)
     result = refine(problem, processes=2)
-    assert result.message.count("a search worker died") == 1, result.message
+    assert result.message.count("search workers lost") == 1, result.message
     assert result.tf == serial.tf and result.status == "optimal"
     assert result.local_optima == serial.local_optima
 
 
-def test_no_forked_search_inside_a_pool_worker_or_beside_a_thread():
+def test_no_forked_search_inside_a_pool_worker_or_beside_a_thread(monkeypatch):
     """A sweep's worker processes already use every core, and a fork beside another thread
     (a Jupyter kernel's, a progress bar's) can deadlock the child: the search runs serially."""
     import multiprocessing
@@ -150,7 +150,12 @@ def test_no_forked_search_inside_a_pool_worker_or_beside_a_thread():
     from concurrent.futures import ProcessPoolExecutor
 
     import acrobot_ocp.optimal as optimal
+    from acrobot_ocp._fork import fork_is_safe
 
+    if not fork_is_safe():
+        pytest.skip("this test process cannot fork safely (a thread, or an OpenMP runtime)")
+    monkeypatch.setattr(optimal.os, "sched_getaffinity", lambda pid: set(range(4)), raising=False)
+    assert optimal._default_processes() == 4
     with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork")) as pool:
         assert pool.submit(optimal._default_processes).result() == 1
     stop = threading.Event()
@@ -161,7 +166,6 @@ def test_no_forked_search_inside_a_pool_worker_or_beside_a_thread():
     finally:
         stop.set()
         other.join()
-    assert optimal._default_processes() == len(os.sched_getaffinity(0))
 
 
 def test_neighbour_structures():
