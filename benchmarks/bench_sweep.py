@@ -6,7 +6,9 @@ Two measurements, both through :func:`acrobot_ocp.sweep.run_sweep` exactly as a 
 1. throughput on a feedback-only grid (the energy law simulated per point) with the
    ``serial`` back end as the baseline, ``processes`` with all cores and, when installed,
    ``dask`` on a ``LocalCluster``; and the same for the full per-point work
-   (``compare_case(problem).summary()``: feedback, direct, optimal, PMP) on a smaller grid;
+   (``compare_case(problem).summary()``: feedback, direct, optimal, PMP) on a smaller grid --
+   there the ``serial`` back end's points run their search in forked processes (see
+   :func:`acrobot_ocp.optimal.refine`), the other back ends' workers search serially;
 2. the wall time of a 400-point feedback-vs-optimal map (20 x 20 grid of ``(z1, z3)`` around
    the hanging position, ``processes`` back end, all cores).
 
