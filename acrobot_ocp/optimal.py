@@ -1560,8 +1560,9 @@ def refine(
         multiprocessing child (a sweep's workers). An explicit number forks wherever the
         fork start method exists. A start's solve depends only on its inputs (IPOPT builds
         its algorithm afresh per call) and the solutions are recorded in the starts' order,
-        so the result is the same for any number; on 2 cores the search runs 1.3-1.9x
-        faster. Should a worker die or the fork fail, the search goes on in this process.
+        so the result is the same for any number. On 2 cores the search runs 1.55x faster
+        (median; 1.06x to 2.1x over the 23 suite cases: a round's starts take unequal
+        times). Should a worker die or the fork fail, the search goes on in this process.
 
     Returns
     -------
