@@ -142,27 +142,35 @@ def test_a_dead_search_worker_costs_time_not_the_result(monkeypatch):
     assert result.local_optima == serial.local_optima
 
 
-def test_no_forked_search_inside_a_pool_worker_or_beside_a_thread(monkeypatch):
-    """A sweep's worker processes already use every core, and a fork beside another thread
-    (a Jupyter kernel's, a progress bar's) can deadlock the child: the search runs serially."""
+def test_no_forked_search_inside_a_pool_worker_or_where_a_fork_is_unsafe(monkeypatch):
+    """One search process per usable CPU, but 1 inside a pool's worker (a sweep's workers
+    already use every core) and 1 where a fork is unsafe."""
     import multiprocessing
-    import threading
     from concurrent.futures import ProcessPoolExecutor
 
     import acrobot_ocp.optimal as optimal
-    from acrobot_ocp._fork import fork_is_safe
 
-    if not fork_is_safe():
-        pytest.skip("this test process cannot fork safely (a thread, or an OpenMP runtime)")
     monkeypatch.setattr(optimal.os, "sched_getaffinity", lambda pid: set(range(4)), raising=False)
+    monkeypatch.setattr(optimal, "fork_is_safe", lambda: True)
     assert optimal._default_processes() == 4
     with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork")) as pool:
-        assert pool.submit(optimal._default_processes).result() == 1
+        assert pool.submit(optimal._default_processes).result() == 1  # the patches carry over
+    monkeypatch.setattr(optimal, "fork_is_safe", lambda: False)
+    assert optimal._default_processes() == 1
+
+
+def test_a_fork_beside_another_thread_is_unsafe():
+    """A thread (a Jupyter kernel's, a progress bar's) may hold a lock at the fork and
+    deadlock the child."""
+    import threading
+
+    from acrobot_ocp._fork import fork_is_safe
+
     stop = threading.Event()
     other = threading.Thread(target=stop.wait)
     other.start()
     try:
-        assert optimal._default_processes() == 1
+        assert not fork_is_safe()
     finally:
         stop.set()
         other.join()
