@@ -19,7 +19,7 @@ on each arc) into the exact extremal of that structure and checks it:
    grid and positive definiteness of the reduced Hessian of the Lagrangian of the
    switching-time problem on the tangent space of the terminal constraint.
 4. **Global search and the chain** (:func:`refine`): multi-start over structures (feedback
-   law, direct solutions, perturbations, +-1 and +-2 arcs), every distinct local optimum kept,
+   law, direct solutions, perturbations, +-1 and +2 arcs), every distinct local optimum kept,
    the best one returned as :class:`OptimalResult`.
 
 Everything is generic over models with the ``ControlAffineModel`` interface (``nx``, ``b``,
@@ -1397,7 +1397,14 @@ def _signature(controls: Sequence[float]) -> str:
 def _neighbours(
     controls: Sequence[float], durations: Sequence[float]
 ) -> list[tuple[str, list[float], list[float]]]:
-    """Structures with one or two arcs more or less than ``controls`` (deterministic order)."""
+    """Structures with one arc more or fewer than ``controls``, and two more (deterministic
+    order).
+
+    Two arcs fewer is not a move: dropping an interior arc of an optimum, its neighbours merged,
+    removes two reversals of substantial arcs (the shortest was 0.59 to 1.11 times the mean
+    arc) and leaves the trajectory far from the surface. On the 23 cases of ``problems/`` that
+    move failed 28 of 32 solves, found only optima 7 to 120 % slower than the one it started
+    from, and cost 22 % of the search time."""
     u = [float(c) for c in controls]
     d = [float(x) for x in durations]
     m = len(u)
@@ -1416,11 +1423,6 @@ def _neighbours(
     third = d[k] / 3.0
     out.append(("+2 split", [*u[:k], u[k], -u[k], u[k], *u[k + 1 :]],
                 [*d[:k], third, third, third, *d[k + 1 :]]))  # fmt: skip
-    if m >= 3:
-        # -2: drop the shortest interior arc; its neighbours (equal controls) merge.
-        j = 1 + int(np.argmin(d[1:-1]))
-        out.append(("-2 merge", [*u[: j - 1], u[j - 1], *u[j + 2 :]],
-                    [*d[: j - 1], d[j - 1] + d[j] + d[j + 1], *d[j + 2 :]]))  # fmt: skip
     return out
 
 
@@ -1544,7 +1546,7 @@ def refine(
     verify_pmp : bool
         Run :func:`acrobot_ocp.pmp.verify` on the result.
     neighbours : bool
-        Try the structures with one or two arcs more or fewer.
+        Try the structures with one arc more or fewer and with two more.
     max_rounds : int
         Rounds of the structure search (default 3): each explores the neighbours (and
         perturbations) of one local optimum; it stops when no optimum is left to explore.
@@ -1713,8 +1715,8 @@ def refine(
     # Should no start reach an optimum, the starts themselves are explored, in their order.
     seeds = list(starts)
     # The starts of a round run in forked workers; they live for the search only. A fork
-    # starts every worker at once: no more than a round has starts (6 moves + perturbations).
-    widest = max(len(starts), (6 if neighbours else 0) + n_starts)
+    # starts every worker at once: no more than a round has starts (5 moves + perturbations).
+    widest = max(len(starts), (5 if neighbours else 0) + n_starts)
     workers = min(processes if processes is not None else _default_processes(), widest)
     if workers > 1:
         pool = ProcessPoolExecutor(

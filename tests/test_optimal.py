@@ -179,7 +179,7 @@ def test_a_fork_beside_another_thread_is_unsafe():
 def test_neighbour_structures():
     nb = _neighbours([1.0, -1.0, 1.0], [1.0, 2.0, 1.0])
     labels = [n[0] for n in nb]
-    assert labels == ["+1 end", "+1 start", "-1 end", "-1 start", "+2 split", "-2 merge"]
+    assert labels == ["+1 end", "+1 start", "-1 end", "-1 start", "+2 split"]
     for _, u, d in nb:
         assert len(u) == len(d)
         assert sum(d) == pytest.approx(4.0)
@@ -250,7 +250,8 @@ def test_coarse_search_grid_still_gives_the_accurate_optimum():
 
 
 def test_search_gives_up_after_unsolved_rounds():
-    """Table I case 2: the search's "-2 merge" move from the optimum of the feedback arcs is
+    """Table I case 2: the optimum of the feedback arcs with its shortest interior arc dropped
+    (its neighbours merged; a move the search once made) is
     infeasible in its box round after round; unbounded, it walks 648 IPOPT iterations to
     tf = 14.6 s and fails. By default it gives up after the third unsolved round that did not
     halve the constraint violation. (The double-integrator tests cover the other side: from
@@ -262,9 +263,10 @@ def test_search_gives_up_after_unsolved_rounds():
     fb = structure_from_trajectory(simulate(problem), problem)
     first = solve_switching_times(problem, fb.arc_controls, fb.durations, polish=False)
     assert first.tf == pytest.approx(4.41071678, abs=1e-6)
-    ((_, controls, durations),) = [
-        n for n in _neighbours(first.arc_controls, first.durations) if n[0] == "-2 merge"
-    ]
+    u, d = list(first.arc_controls), list(first.durations)
+    j = 1 + int(np.argmin(d[1:-1]))
+    controls = [*u[: j - 1], u[j - 1], *u[j + 2 :]]
+    durations = [*d[: j - 1], d[j - 1] + d[j] + d[j + 1], *d[j + 2 :]]
     free = solve_switching_times(problem, controls, durations, polish=False, max_failures=99)
     assert not free.success and free.iterations > 600 and free.tf > 14.0
     given_up = solve_switching_times(problem, controls, durations, polish=False)
