@@ -29,23 +29,21 @@ surface and the double integrator with the target ``z = 0``.
 
 from __future__ import annotations
 
-import ctypes
 import math
 import multiprocessing
 import os
-import signal
 import time
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import lru_cache, partial
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
-from ._fork import fork_is_safe, terminate_workers
+from ._fork import become_worker, fork_is_safe, side_by_side, terminate_workers
 from .io import to_plain
 from .problem import Problem
 
@@ -1152,6 +1150,7 @@ def second_order_check(
     stages: int = STAGES,
     h_hessian: float | None = None,
     eig_tol: float = 1e-9,
+    hessian: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """Sufficient second-order conditions of a bang-bang extremal.
 
@@ -1167,6 +1166,9 @@ def second_order_check(
     eig_tol : float
         Eigenvalues of the reduced Hessian within ``eig_tol`` (relative to its largest
         magnitude) of zero make the verdict inconclusive.
+    hessian : numpy.ndarray, shape (m, m), optional
+        That Hessian of the Lagrangian (on the grid ``h_hessian`` selects), when already
+        computed.
 
     Returns
     -------
@@ -1197,7 +1199,10 @@ def second_order_check(
     # The exact Hessian of the discrete problem that was solved (on the search grid it is off
     # by ~2e-4 relative; the verdict should not rest on that).
     h_steps = sto.steps if h_hessian is None else _steps_for(sto.durations, h_hessian)
-    Hm = _sto_hessian(problem, list(controls), sto.durations, sto.nu, h_steps, stages)
+    if hessian is None:
+        Hm = _sto_hessian(problem, list(controls), sto.durations, sto.nu, h_steps, stages)
+    else:
+        Hm = np.asarray(hessian, dtype=float).reshape(m, m)
     A = _sto_gradient(problem, list(controls), sto.durations, sto.steps, stages)[1]
     # Tangent space of the terminal constraint: null space of dg/dd by SVD.
     _, sv, vt = np.linalg.svd(A)
@@ -1295,7 +1300,9 @@ class OptimalResult:
         grid), ``sources`` (starts that reached it), ``best``.
     stage_times : dict
         Wall time per stage, s (``feedback``, ``direct``, ``structure``, ``search``,
-        ``switching_time``, ``indirect``, ``second_order``, ``doubling``, ``pmp``).
+        ``switching_time``, ``indirect``, ``second_order``, ``doubling``, ``pmp``). Where the
+        checks fork (see :func:`refine`), ``indirect`` includes the wait for the second-order
+        Hessian and ``doubling`` is its child's time, beside ``pmp``.
     status : str
         ``"optimal"`` (every check passed), ``"extremal"`` (PMP holds, second order not a
         strict minimum), ``"unverified"`` (a check failed), ``"fallback_feedback"`` (no
@@ -1453,22 +1460,9 @@ _WORKER: dict[str, Any] = {}
 
 
 def _search_worker_init(problem: Problem, h_max: float, h_search: float, parent: int) -> None:
-    """Set up a forked search worker: the search's problem, and the signals of a worker.
-
-    Ctrl-C reaches the whole process group: the parent stops the workers (see
-    :func:`refine`), so a worker ignores it instead of printing a traceback. A CLI's SIGTERM
-    handler (raise KeyboardInterrupt) is inherited by the fork: a worker should just die.
-    And it dies with the parent (Linux ``PR_SET_PDEATHSIG``): killed, the parent could not
-    stop it, and the worker would wait on the task queue forever (it holds its write end).
-    """
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    try:
-        ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # 1 = PR_SET_PDEATHSIG
-    except (AttributeError, OSError):  # no prctl: the parent's interrupt handling remains
-        pass
-    if os.getppid() != parent:  # the parent died before prctl took effect
-        os._exit(0)
+    """Set up a forked search worker: its signals (see :func:`~acrobot_ocp._fork.become_worker`;
+    on an interrupt the parent stops the workers, see :func:`refine`) and the search's problem."""
+    become_worker(parent)
     _WORKER.update(problem=problem, h_max=h_max, h_search=h_search)
 
 
@@ -1565,6 +1559,9 @@ def refine(
         so the result is the same for any number. On 2 cores the search runs 1.55x faster
         (median; 1.06x to 2.1x over the 23 suite cases: a round's starts take unequal
         times). Should a worker die or the fork fail, the search goes on in this process.
+        Where the search forks, so do two checks: the second-order Hessian is computed in a
+        forked child beside the indirect shooting, and the doubling check beside the PMP
+        verification (the same computations, so the same numbers).
 
     Returns
     -------
@@ -1764,23 +1761,11 @@ def refine(
     timed("search", t0)
 
     # ---- accurate solution of the best structure, indirect polish, checks (repair on failure)
-    sto = ind = traj = None
-    second: dict[str, Any] = {"verdict": "not_run", "min_eigenvalue": math.nan}
-    for _attempt in range(3):
-        best = best_entry()
-        if best is None:
-            break
-        t0 = time.perf_counter()
-        sto = solve_switching_times(
-            problem, best["arc_controls"], best["durations"], h_max=h_max,
-            h_search=h_search, tol=tol, nu=best["nu"],
-        )  # fmt: skip
-        timed("switching_time", t0)
-        if not sto.success:
-            notes.append(f"accurate switching-time solve failed: {sto.message}")
-            break
-        t0 = time.perf_counter()
-        lam0_guess, _ = costate_from_multiplier(problem, sto)
+    # Where the search forked, each check that does not wait for another runs in a forked
+    # child beside one that does (the same computations, so the same results).
+    fork_checks = workers > 1
+
+    def indirect(sto: SwitchingTimeSolution, lam0_guess: np.ndarray) -> IndirectSolution:
         ind = shoot_indirect(
             problem, sto.arc_controls, sto.switch_times, sto.tf, lam0_guess, sto.nu,
             h_max=h_max, steps=sto.steps,
@@ -1803,11 +1788,39 @@ def refine(
                              f"from the direct costates: {retry.status}")  # fmt: skip
                 if retry.success:
                     ind = retry
+        return ind
+
+    def hessian(sto: SwitchingTimeSolution) -> np.ndarray:
+        """The second-order check's Hessian: its costliest part, and it needs no costate."""
+        return _sto_hessian(
+            problem, list(sto.arc_controls), sto.durations, sto.nu, sto.steps, STAGES
+        )
+
+    sto = ind = traj = None
+    second: dict[str, Any] = {"verdict": "not_run", "min_eigenvalue": math.nan}
+    for _attempt in range(3):
+        best = best_entry()
+        if best is None:
+            break
+        t0 = time.perf_counter()
+        sto = solve_switching_times(
+            problem, best["arc_controls"], best["durations"], h_max=h_max,
+            h_search=h_search, tol=tol, nu=best["nu"],
+        )  # fmt: skip
+        timed("switching_time", t0)
+        if not sto.success:
+            notes.append(f"accurate switching-time solve failed: {sto.message}")
+            break
+        t0 = time.perf_counter()
+        lam0_guess, _ = costate_from_multiplier(problem, sto)
+        ind, sto_hessian = side_by_side(
+            partial(indirect, sto, lam0_guess), partial(hessian, sto), fork=fork_checks
+        )
         timed("indirect", t0)
         t0 = time.perf_counter()
         lam0 = ind.lam0 if ind.success else lam0_guess
         traj = dense_trajectory(problem, sto.arc_controls, sto.durations, lam0, h_max=h_max)
-        second = second_order_check(problem, sto, traj)
+        second = second_order_check(problem, sto, traj, hessian=sto_hessian)
         timed("second_order", t0)
         if second["verdict"] != "not_extremal":
             break
@@ -1822,20 +1835,6 @@ def refine(
         new_best = best_entry()
         if len(optima) == before or new_best is None or new_best["tf"] >= sto.tf - 1e-9:
             break
-
-    # ---- doubling check and PMP
-    tf_doubling = math.nan
-    if check_doubling and sto is not None and sto.success:
-        t0 = time.perf_counter()
-        # Newton from the accurate solution (the search grid's Hessian suffices for a chord
-        # step that small).
-        fine2 = solve_switching_times(
-            problem, sto.arc_controls, sto.durations, h_max=h_max / 2, h_search=h_search,
-            tol=tol, nu=sto.nu,
-        )  # fmt: skip
-        if fine2.success:
-            tf_doubling = abs(fine2.tf - sto.tf)
-        timed("doubling", t0)
 
     for entry in optima.values():
         entry["best"] = best is not None and entry is best
@@ -1874,8 +1873,20 @@ def refine(
         tf, controls, switches = tf_fb, fb_struct.arc_controls, fb_struct.switch_times
         lam0, nu, traj = np.full(problem.model.nx, math.nan), np.zeros(0), None
 
-    pmp = None
-    if verify_pmp and controls:
+    # ---- doubling check beside the PMP verification
+    def doubling() -> tuple[float, float]:
+        """``|tf(h_max / 2) - tf|`` and its wall time: Newton from the accurate solution (the
+        search grid's Hessian suffices for a chord step that small)."""
+        t0 = time.perf_counter()
+        fine2 = solve_switching_times(
+            problem, sto.arc_controls, sto.durations, h_max=h_max / 2, h_search=h_search,
+            tol=tol, nu=sto.nu,
+        )  # fmt: skip
+        return (abs(fine2.tf - sto.tf) if fine2.success else math.nan), time.perf_counter() - t0
+
+    def pmp_check() -> Any:
+        if not (verify_pmp and controls):
+            return None
         t0 = time.perf_counter()
         from .pmp import verify
 
@@ -1883,8 +1894,17 @@ def refine(
             tf, tuple(controls), np.asarray(switches), lam0, nu, traj, None, second, local,
             times, status, success, "",
         )  # fmt: skip
-        pmp = verify(problem, view, tol=1e-8)
+        report = verify(problem, view, tol=1e-8)
         timed("pmp", t0)
+        return report
+
+    if check_doubling and sto is not None and sto.success:
+        pmp, (tf_doubling, t_doubling) = side_by_side(
+            pmp_check, doubling, fork=fork_checks and verify_pmp and bool(controls)
+        )
+        times["doubling"] = times.get("doubling", 0.0) + t_doubling
+    else:
+        pmp, tf_doubling = pmp_check(), math.nan
 
     msg = (
         f"{status}: tf = {tf:.12g} s, structure {_signature(controls)} "

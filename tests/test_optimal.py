@@ -130,6 +130,30 @@ def test_forked_search_gives_the_serial_result(monkeypatch, name):
     assert forked.local_optima == serial.local_optima
 
 
+def test_forked_checks_give_the_serial_result(monkeypatch):
+    """With the search forked, the second-order Hessian runs beside the indirect shooting and
+    the doubling check beside the PMP verification, each in a forked child: the same numbers."""
+    import acrobot_ocp.optimal as optimal
+
+    problem = load_problem("table1_case3.toml")
+    serial = refine(problem, processes=1)
+    forks = []
+
+    def spy(here, there, *, fork):
+        forks.append(fork)
+        return optimal_side_by_side(here, there, fork=fork)
+
+    optimal_side_by_side = optimal.side_by_side
+    monkeypatch.setattr(optimal, "side_by_side", spy)
+    forked = refine(problem, processes=2)
+    assert forks == [True, True]
+    assert forked.status == serial.status == "optimal"
+    assert forked.second_order == serial.second_order
+    assert forked.tf_doubling_change == serial.tf_doubling_change < 1e-10
+    assert forked.pmp.max_residual == serial.pmp.max_residual <= 1e-8
+    assert set(forked.stage_times) == set(serial.stage_times)
+
+
 def test_a_dead_search_worker_costs_time_not_the_result(monkeypatch):
     import acrobot_ocp.optimal as optimal
 
