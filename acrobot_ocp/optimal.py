@@ -1761,8 +1761,9 @@ def refine(
     timed("search", t0)
 
     # ---- accurate solution of the best structure, indirect polish, checks (repair on failure)
-    # Where the search forked, each check that does not wait for another runs in a forked
-    # child beside one that does (the same computations, so the same results).
+    # Where the search forked, so do the checks: the second-order Hessian (it needs no
+    # costate) beside the indirect shooting, the doubling check beside the PMP verification,
+    # each in a forked child (the same computations, so the same results).
     fork_checks = workers > 1
 
     def indirect(sto: SwitchingTimeSolution, lam0_guess: np.ndarray) -> IndirectSolution:
