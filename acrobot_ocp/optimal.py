@@ -1410,8 +1410,8 @@ def _neighbours(
     Two arcs fewer is not a move: dropping an interior arc of an optimum, its neighbours merged,
     removes two reversals of substantial arcs (the shortest was 0.59 to 1.11 times the mean
     arc) and leaves the trajectory far from the surface. On the 23 cases of ``problems/`` that
-    move failed 28 of 32 solves, found only optima 7 to 120 % slower than the one it started
-    from, and cost 22 % of the search time."""
+    move failed 28 of 32 solves; the 4 optima it found were 5 to 122 % slower than the best of
+    their case, and none was explored further. It cost 22 % of the search time."""
     u = [float(c) for c in controls]
     d = [float(x) for x in durations]
     m = len(u)
