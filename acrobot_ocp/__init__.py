@@ -2,12 +2,14 @@
 
 The public API, in pipeline order: parameters -> symbolic model -> generated functions ->
 numeric model -> problem -> feedback simulation -> direct OCP -> switching structure ->
-true optimum -> Pontryagin check -> comparison -> sweeps; plus saving and plotting.
+field of extremals -> true optimum -> Pontryagin check -> comparison -> sweeps; plus saving
+and plotting.
 """
 
 from .codegen import ModelFunctions, generate
 from .compare import CaseComparison, Comparison, compare_case
 from .dynamics import Acrobot, ControlAffineModel, make_acrobot
+from .extremals import ExtremalField, sample_extremals
 from .feedback import (
     EnergyLaw,
     GlobalEnergyLaw,
@@ -33,6 +35,7 @@ from .params import AcrobotParams, available_models, load_model
 from .plots import (
     animate,
     plot_comparison,
+    plot_extremal_field,
     plot_gap_heatmap,
     plot_gap_vs_beta,
     plot_hamiltonian,
@@ -64,6 +67,7 @@ __all__ = [
     "DoubleIntegrator",
     "EnergyLaw",
     "Event",
+    "ExtremalField",
     "GlobalEnergyLaw",
     "LQRBalance",
     "LQRDesign",
@@ -98,6 +102,7 @@ __all__ = [
     "make_acrobot",
     "on_B",
     "plot_comparison",
+    "plot_extremal_field",
     "plot_gap_heatmap",
     "plot_gap_vs_beta",
     "plot_hamiltonian",
@@ -108,6 +113,7 @@ __all__ = [
     "plot_trajectory",
     "refine",
     "run_sweep",
+    "sample_extremals",
     "save",
     "second_order_check",
     "shoot_indirect",

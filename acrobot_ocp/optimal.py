@@ -66,6 +66,8 @@ H_FINE = 0.005
 H_COARSE = 0.03
 #: Default number of stages of the extrapolation (order 2 * stages).
 STAGES = 6
+#: Horizon of the field of extremals, in units of the better known ``tf`` (feedback, direct).
+FIELD_HORIZON = 1.05
 
 
 # --------------------------------------------------------------------------------- integration
@@ -1507,6 +1509,8 @@ def refine(
     neighbours: bool = True,
     max_rounds: int | None = None,
     explore_margin: float | None = None,
+    field_samples: int | None = None,
+    field_starts: int | None = None,
     processes: int | None = None,
 ) -> OptimalResult:
     """The true time-optimal solution: structure -> switching times -> indirect -> checks.
@@ -1515,7 +1519,8 @@ def refine(
     ----------
     problem : Problem
         Its ``[optimal]`` table may set ``seed``, ``n_starts``, ``N_list``, ``tol``,
-        ``max_arcs``, ``max_rounds``, ``explore_margin``; explicit arguments win.
+        ``max_arcs``, ``max_rounds``, ``explore_margin``, ``field_samples``,
+        ``field_starts``; explicit arguments win.
     direct : OCPResult, optional
         A direct solution; its structure (:func:`~acrobot_ocp.structure.detect_structure`) is
         a start of the search and its ``tf`` an upper reference.
@@ -1549,6 +1554,14 @@ def refine(
         (default 0: only the best, a greedy descent). A margin of 0.05 with 6 rounds found
         better optima on 3 of the 20 cases of ``problems/random20.toml`` (up to 3.8 % faster)
         at about four times the search cost.
+    field_samples : int
+        Extremals sampled from ``z0`` (default 2048; 0: none), see
+        :func:`~acrobot_ocp.extremals.sample_extremals`: for a scalar terminal surface the
+        optimum is the earliest first arrival on it over all initial costate directions, so
+        the earliest sampled extremals start the search in the global basin. Their horizon is
+        ``FIELD_HORIZON`` times the better of the feedback and direct ``tf``.
+    field_starts : int
+        The earliest distinct sampled extremals used as starts (default 4).
     processes : int, optional
         Forked processes that solve the starts of one search round at once, at most one per
         start of a round. Default: the usable CPUs where a fork is safe (Linux, no other
@@ -1574,11 +1587,17 @@ def refine(
     N_list = tuple(_setting(problem, "N_list", N_list, ()))
     tol = float(_setting(problem, "tol", tol, 1e-12))
     max_arcs = int(_setting(problem, "max_arcs", max_arcs, 40))
-    rounds = _setting(problem, "max_rounds", max_rounds, 3)
-    if isinstance(rounds, bool) or not float(rounds).is_integer():
+    rounds = _setting(problem, "max_rounds", max_rounds, None)
+    if rounds is not None and (isinstance(rounds, bool) or not float(rounds).is_integer()):
         raise ValueError(f"max_rounds must be an integer, got {rounds!r}")
-    max_rounds = int(rounds)
+    max_rounds = None if rounds is None else int(rounds)
     explore_margin = float(_setting(problem, "explore_margin", explore_margin, 0.0))
+    field_samples = _setting(problem, "field_samples", field_samples, 2048)
+    field_starts = _setting(problem, "field_starts", field_starts, 4)
+    for name, value in (("field_samples", field_samples), ("field_starts", field_starts)):
+        if isinstance(value, bool) or not float(value).is_integer() or value < 0:
+            raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
+    field_samples, field_starts = int(field_samples), int(field_starts)
     if processes is not None:
         if isinstance(processes, bool) or not float(processes).is_integer() or processes < 1:
             raise ValueError(f"processes must be a positive integer, got {processes!r}")
@@ -1587,7 +1606,7 @@ def refine(
             raise ValueError(f"processes > 1 needs the fork start method, got {processes}")
     if n_starts < 0 or max_arcs < 1:
         raise ValueError(f"n_starts must be >= 0 and max_arcs >= 1, got {n_starts}, {max_arcs}")
-    if max_rounds < 0 or not (math.isfinite(explore_margin) and explore_margin >= 0.0):
+    if (max_rounds or 0) < 0 or not (math.isfinite(explore_margin) and explore_margin >= 0.0):
         raise ValueError(
             f"max_rounds and explore_margin must be >= 0, got {max_rounds}, {explore_margin}"
         )
@@ -1645,6 +1664,30 @@ def refine(
         if st.status in ("singular_candidate", "chattering"):
             notes.append(f"direct N={len(res.u)}: {st.status}")
         starts.append((f"direct N={len(res.u)}", list(st.arc_controls), list(st.durations)))
+    timed("structure", t0)
+
+    # ---- the field of extremals: its earliest distinct extremals are starts too
+    t0 = time.perf_counter()
+    reference = min((t for t in (tf_fb, tf_direct) if math.isfinite(t)), default=math.nan)
+    field_used: list[Any] = []
+    if field_samples and field_starts and _terminal(problem.model, problem.eps)[1] == 1:
+        if math.isfinite(reference):
+            from .extremals import sample_extremals
+
+            extremals = sample_extremals(
+                problem, t_max=FIELD_HORIZON * reference, samples=field_samples, seed=seed,
+                fork=(processes if processes is not None else _default_processes()) > 1,
+            )  # fmt: skip
+            field_used = extremals.starts(field_starts)
+            for j, (t_hit, u, d) in enumerate(field_used):
+                starts.append((f"extremal #{j} (reaches g = 0 at {t_hit:.4f} s)", u, d))
+            if not extremals.reached:
+                notes.append(extremals.message)
+        else:
+            notes.append("no field of extremals: neither the feedback law nor the direct "
+                         "solution gives a time to bound it")  # fmt: skip
+        timed("field", t0)
+    t0 = time.perf_counter()
     if not starts:
         # No guess at all (e.g. the double integrator alone): both one-switch structures.
         beta = float(problem.beta)
@@ -1654,6 +1697,8 @@ def refine(
         ]
     timed("structure", t0)
 
+    if max_rounds is None:
+        max_rounds = 0 if field_used else 3
     # ---- search: switching-time optimisation from every start (accurate polish later)
     t0 = time.perf_counter()
     optima: dict[tuple[str, int], dict[str, Any]] = {}

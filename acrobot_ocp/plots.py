@@ -295,6 +295,39 @@ def plot_switch_histogram(
 __all__ += ["plot_gap_heatmap", "plot_gap_vs_beta", "plot_switch_histogram"]
 
 
+# ------------------------------------------------------------------ field of extremals
+def plot_extremal_field(
+    field: Any, *, starts: int = 4, ax: Any = None, fig: Figure | None = None
+) -> Figure:
+    """First hitting times of a field of extremals, earliest first, its ``starts`` marked.
+
+    ``field`` is an :class:`~acrobot_ocp.extremals.ExtremalField`; the curve is the sorted
+    finite ``t_hit`` (the extremals that reached the surface), the markers the earliest
+    distinct extremals (:meth:`~acrobot_ocp.extremals.ExtremalField.starts`).
+    """
+    if ax is not None:
+        fig = ax.figure
+    else:
+        fig, axes = _figure(fig, 1, 1, figsize=(6.0, 4.0))
+        ax = axes[0]
+    hits = np.sort(field.t_hit[np.isfinite(field.t_hit)])
+    ax.plot(np.arange(1, hits.size + 1), hits, lw=1.0, label="extremals that reach g = 0")
+    chosen = field.starts(starts)
+    if chosen:
+        rank = [int(np.searchsorted(hits, t)) + 1 for t, _, _ in chosen]
+        ax.plot(rank, [t for t, _, _ in chosen], "o", label="distinct starts")
+    ax.set_xscale("log")
+    ax.set_xlabel("rank")
+    ax.set_ylabel("first hitting time, s")
+    ax.legend(loc="best", fontsize="small")
+    title = f"field of {field.t_hit.size} extremals ({field.reached} reach g = 0)"
+    ax.set_title(title, fontsize="medium")
+    return fig
+
+
+__all__ += ["plot_extremal_field"]
+
+
 # ------------------------------------------------------------------ feedback trajectories
 def _trajectory_grid(traj: Any, n: int = 4000) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Uniform dense samples of a trajectory plus every event time (for smooth curves)."""

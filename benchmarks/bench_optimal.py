@@ -1,12 +1,12 @@
 """Wall time of the whole time-optimal chain per case, split by stage, and the Table I answers.
 
 Per case: feedback simulation -> direct solve (``N = 100``, warm-started from the feedback)
--> structure detection -> multi-start switching-time search -> accurate switching-time solve
--> indirect shooting -> second-order check -> doubling check -> PMP verification. Every stage
-is timed once per case (the chain is deterministic; the solvers' CasADi graphs are built on the
-first case and cached, so the first case carries the construction cost -- it is reported, not
-hidden). The baseline is the direct solve of the same case in the same process: the table gives
-the refinement's cost as a ratio of it.
+-> structure detection -> field of extremals -> multi-start switching-time search -> accurate
+switching-time solve -> indirect shooting -> second-order check -> doubling check -> PMP
+verification. Every stage is timed once per case (the chain is deterministic; the solvers'
+CasADi graphs are built on the first case and cached, so the first case carries the
+construction cost -- it is reported, not hidden). The baseline is the direct solve of the
+same case in the same process: the table gives the refinement's cost as a ratio of it.
 
 Run ``python benchmarks/bench_optimal.py`` (Table I and ``problems/random20.toml``, ~3 min) or
 ``--quick`` (Table I only, ~20 s).
@@ -32,6 +32,7 @@ STAGES = (
     "feedback",
     "direct",
     "structure",
+    "field",
     "search",
     "switching_time",
     "indirect",

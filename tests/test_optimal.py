@@ -120,11 +120,13 @@ def test_forked_search_gives_the_serial_result(monkeypatch, name):
             return super().map(fn, jobs, **kwargs)
 
     problem = load_problem(name)
-    checks = {"check_doubling": False, "verify_pmp": False}
+    # One round of moves and perturbations after the starts (by default the field's starts
+    # replace the rounds): both go to the workers.
+    checks = {"check_doubling": False, "verify_pmp": False, "max_rounds": 1}
     serial = refine(problem, processes=1, **checks)
     monkeypatch.setattr(optimal, "ProcessPoolExecutor", Spy)
     forked = refine(problem, processes=2, **checks)
-    assert sum(maps) >= 6, maps  # at least one round of moves and perturbations went there
+    assert len(maps) == 2 and maps[1] >= 6, maps
     assert forked.tf == serial.tf and forked.status == serial.status == "optimal"
     assert np.array_equal(forked.switch_times, serial.switch_times)
     assert forked.local_optima == serial.local_optima
