@@ -18,9 +18,11 @@ on each arc) into the exact extremal of that structure and checks it:
 3. **Second-order check** (:func:`second_order_check`): strict bang-bang property on a dense
    grid and positive definiteness of the reduced Hessian of the Lagrangian of the
    switching-time problem on the tangent space of the terminal constraint.
-4. **Global search and the chain** (:func:`refine`): multi-start over structures (feedback
-   law, direct solutions, perturbations, +-1 and +2 arcs), every distinct local optimum kept,
-   the best one returned as :class:`OptimalResult`.
+4. **Global search and the chain** (:func:`refine`): multi-start from the feedback law, the
+   direct solutions and the earliest extremals of a sampled field
+   (:mod:`~acrobot_ocp.extremals`), then -- without such a field -- rounds over structures
+   (perturbations, +-1 and +2 arcs); every distinct local optimum kept, the best one
+   returned as :class:`OptimalResult`.
 
 Everything is generic over models with the ``ControlAffineModel`` interface (``nx``, ``b``,
 ``casadi["f"]``, ``casadi["jac_f"]``, ``terminal_function(eps)``): the acrobot with the energy
@@ -1547,13 +1549,16 @@ def refine(
     neighbours : bool
         Try the structures with one arc more or fewer and with two more.
     max_rounds : int
-        Rounds of the structure search (default 3): each explores the neighbours (and
+        Rounds of the structure search after the starts: each explores the neighbours (and
         perturbations) of one local optimum; it stops when no optimum is left to explore.
+        Default 0 when the field of extremals gave starts, else 3: on the 23 cases of
+        ``problems/`` 3 rounds after the field's starts found the same optima at 2.6 times
+        the refinement time (median, serial).
     explore_margin : float
         Which optima are explored: the best unexplored one with ``tf <= (1 + margin) tf_best``
-        (default 0: only the best, a greedy descent). A margin of 0.05 with 6 rounds found
-        better optima on 3 of the 20 cases of ``problems/random20.toml`` (up to 3.8 % faster)
-        at about four times the search cost.
+        (default 0: only the best, a greedy descent). Before the field of extremals, a margin
+        of 0.05 with 6 rounds found better optima on 3 of the 20 cases of
+        ``problems/random20.toml`` (up to 3.8 % faster) at about four times the search cost.
     field_samples : int
         Extremals sampled from ``z0`` (default 2048; 0: none), see
         :func:`~acrobot_ocp.extremals.sample_extremals`: for a scalar terminal surface the
@@ -1569,10 +1574,12 @@ def refine(
         multiprocessing child (a sweep's workers). An explicit number forks wherever the
         fork start method exists. A start's solve depends only on its inputs (IPOPT builds
         its algorithm afresh per call) and the solutions are recorded in the starts' order,
-        so the result is the same for any number. On 2 cores the search runs 1.55x faster
-        (median; 1.06x to 2.1x over the 23 suite cases: a round's starts take unequal
-        times). Should a worker die or the fork fail, the search goes on in this process.
-        Where the search forks, so do two checks: the second-order Hessian is computed in a
+        so the result is the same for any number. On 2 cores the search with structure
+        rounds ran 1.55x faster (median; 1.06x to 2.1x over the 23 suite cases: a round's
+        starts take unequal times; not measured again with the field). Should a worker die
+        or the fork fail, the search goes on in this process.
+        Where the search forks, so does the field of extremals (half of its directions in a
+        forked child), and so do two checks: the second-order Hessian is computed in a
         forked child beside the indirect shooting, and the doubling check beside the PMP
         verification (the same computations, so the same numbers).
 

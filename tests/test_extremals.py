@@ -95,6 +95,15 @@ def test_the_field_is_deterministic_for_a_seed():
     json.dumps(a.to_dict())
 
 
+def test_a_forked_field_is_the_serial_one():
+    """Half of the directions integrated in a forked child: the same numbers to the bit."""
+    problem = load_problem("table1_case1.toml")
+    serial = sample_extremals(problem, t_max=5.0, samples=512)
+    forked = sample_extremals(problem, t_max=5.0, samples=512, fork=True)
+    assert np.array_equal(serial.t_hit, forked.t_hit) and serial.reached >= 4
+    assert all(map(np.array_equal, serial.switch_times, forked.switch_times))
+
+
 def test_none_reached_is_a_status():
     problem = load_problem("table1_case1.toml")
     field = sample_extremals(problem, t_max=0.5, samples=64)
