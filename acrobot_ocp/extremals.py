@@ -182,7 +182,9 @@ def sample_extremals(
     samples : int
         Number of costate directions ``M`` (a power of 2 keeps the Sobol points balanced).
     h : float
-        RK4 step, s. At 0.02 s the earliest hits lie 0.2-1 % above the optima they lead to.
+        RK4 step, s. At 0.02 s the earliest sampled hits of the Table I cases lie 0.2-1.7 %
+        above their optima; at 0.04 s the earliest four extremals missed the best optimum on 7
+        of the 23 cases of ``problems/`` (4096 directions).
     seed : int
         Seed of the Sobol scrambling: the field is deterministic for a seed.
     fork : bool
