@@ -104,6 +104,18 @@ def test_a_forked_field_is_the_serial_one():
     assert all(map(np.array_equal, serial.switch_times, forked.switch_times))
 
 
+@pytest.mark.parametrize("suffix", [".json", ".npz"])
+def test_the_field_saves_and_loads_exactly(tmp_path, suffix):
+    from acrobot_ocp import load, save
+
+    field = sample_extremals(load_problem("table1_case3.toml"), t_max=2.6, samples=64)
+    back = load(save(field, tmp_path / f"field{suffix}"))
+    assert type(back) is type(field) and back.status == field.status == "sampled"
+    assert np.array_equal(back.t_hit, field.t_hit) and np.array_equal(back.lam0, field.lam0)
+    assert all(map(np.array_equal, back.switch_times, field.switch_times))
+    assert back.starts(4) == field.starts(4)
+
+
 def test_none_reached_is_a_status():
     problem = load_problem("table1_case1.toml")
     field = sample_extremals(problem, t_max=0.5, samples=64)
