@@ -23,6 +23,7 @@ import itertools
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import casadi as ca
@@ -221,7 +222,11 @@ class ArcFlow:
     ``Phi(t, tf)`` solves ``d/dt Phi(t, tf) = -(df/dz)^T(z(t)) Phi(t, tf)`` backwards from
     ``Phi(tf, tf) = I``, arc by arc (``b u`` is constant, so the arcs join continuously), so
     that every costate is ``lam(t) = Phi(t, tf) lam(tf)``. Equivalently
-    ``Phi(t, tf) = (d z(tf) / d z(t))^T``.
+    ``Phi(t, tf) = (d z(tf) / d z(t))^T``. The state that ``df/dz`` is evaluated at runs
+    backwards beside ``Phi`` from each arc's end node rather than coming from the forward
+    dense output: on the acrobot's arcs (up to 2.2 s) it ends within 6e-11 (relative) of
+    the forward state; an arc where it drifts further than ``BACKWARD_DRIFT`` is redone
+    along the forward dense output.
 
     ``z_nodes`` and ``phi_nodes`` hold the values at the arc boundaries as the integrator ends
     there; they are more accurate than the dense interpolants between steps (DOP853's dense
@@ -256,6 +261,29 @@ class ArcFlow:
         return np.asarray(self.stm[self.arc_index(t)](t)).reshape(self.nx, self.nx)
 
 
+BACKWARD_DRIFT = 1e-9
+"""Largest relative gap between the backward and forward state at an arc's start for which
+the costate runs along the backward state (:class:`ArcFlow`)."""
+
+
+def _ode_functions(model: Any) -> tuple[Callable[[Any], np.ndarray], Callable[[Any], np.ndarray]]:
+    """``f(z)`` and ``df/dz(z)`` for an integrator's right-hand side: the model's generated
+    scalar functions where it has them, which skip the input validation of ``model.f`` (a
+    third of the cost of a call; the integrations check their own output)."""
+    generated = getattr(getattr(model, "functions", None), "math", None)
+    if generated is not None:
+        return generated["f"], generated["jac_f"]
+    return (
+        lambda z: np.asarray(model.f(z, 0.0), dtype=float),
+        lambda z: np.asarray(model.jac_f(z), dtype=float),
+    )
+
+
+def _stm_part(dense: Callable[[Any], np.ndarray], nx: int, t: Any) -> np.ndarray:
+    """``Phi`` (flattened, ``(nx*nx,)`` or ``(nx*nx, n)``) from the joint ``[z, Phi]`` output."""
+    return dense(t)[nx:]
+
+
 def propagate(
     problem: Problem,
     trajectory_or_result: object,
@@ -283,6 +311,7 @@ def propagate(
     model = problem.model
     nx = int(model.nx)
     b = np.asarray(model.b, dtype=float)
+    f, jac_f = _ode_functions(model)
     z = np.asarray(arcs.z0, dtype=float).copy()
     states: list[Callable[[Any], np.ndarray]] = []
     z_nodes = [z.copy()]
@@ -290,7 +319,7 @@ def propagate(
         bu = b * u
 
         def rhs(_t: float, y: np.ndarray, bu: np.ndarray = bu) -> np.ndarray:
-            return np.asarray(model.f(y, 0.0), dtype=float) + bu
+            return f(y) + bu
 
         sol = solve_ivp(rhs, (t0, t1), z, method="DOP853", rtol=rtol, atol=atol, dense_output=True)
         if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
@@ -307,23 +336,41 @@ def propagate(
     phi_nodes = np.zeros((len(states) + 1, nx, nx))
     phi_nodes[-1] = np.eye(nx)
     for i in range(len(states) - 1, -1, -1):
-        t0, t1, _u = arcs.arcs[i]
+        t0, t1, u = arcs.arcs[i]
+        bu = b * u
         zsol = states[i]
 
+        # The state runs backwards beside Phi from the arc's end node: its steps cost less than
+        # evaluating the forward dense output and are more accurate (see Notes) -- unless the
+        # arc is long enough for the backward state to drift from the forward one.
+        def rhs_back(_t: float, y: np.ndarray, bu: np.ndarray = bu) -> np.ndarray:
+            zz = y[:nx]
+            dphi = -(jac_f(zz).T @ y[nx:].reshape(nx, nx)).reshape(-1)
+            return np.concatenate((f(zz) + bu, dphi))
+
         def rhs_phi(t: float, y: np.ndarray, zsol: Callable = zsol) -> np.ndarray:
-            a = np.asarray(model.jac_f(zsol(t)), dtype=float)
-            return -(a.T @ y.reshape(nx, nx)).reshape(-1)
+            return -(jac_f(zsol(t)).T @ y.reshape(nx, nx)).reshape(-1)
 
         sol = solve_ivp(
-            rhs_phi, (t1, t0), phi, method="DOP853", rtol=rtol, atol=atol, dense_output=True
-        )
-        if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
+            rhs_back, (t1, t0), np.concatenate((z_nodes[i + 1], phi)), method="DOP853",
+            rtol=rtol, atol=atol, dense_output=True,
+        )  # fmt: skip
+        drift = np.max(np.abs(sol.y[:nx, -1] - z_nodes[i])) / max(1.0, np.max(np.abs(z_nodes[i])))
+        if sol.status == 0 and drift <= BACKWARD_DRIFT:
+            stm: Callable[[Any], np.ndarray] = partial(_stm_part, sol.sol, nx)
+            phi_end = sol.y[nx:, -1]
+        else:
+            sol = solve_ivp(
+                rhs_phi, (t1, t0), phi, method="DOP853", rtol=rtol, atol=atol, dense_output=True
+            )
+            stm, phi_end = sol.sol, sol.y[:, -1]
+        if sol.status != 0 or not np.all(np.isfinite(phi_end)):
             msg = f"costate (STM) integration failed on arc [{t0:.6g}, {t1:.6g}]: {sol.message}"
             return ArcFlow(
                 arcs, tuple(states), (), np.array(z_nodes), nx=nx, success=False, message=msg
             )
-        stms[i] = sol.sol
-        phi = sol.y[:, -1].copy()
+        stms[i] = stm
+        phi = phi_end.copy()
         phi_nodes[i] = phi.reshape(nx, nx)
     return ArcFlow(arcs, tuple(states), tuple(stms), np.array(z_nodes), phi_nodes, nx)
 

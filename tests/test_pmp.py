@@ -196,6 +196,30 @@ def test_stm_identity_and_costate_columns(acrobot_case):
         np.testing.assert_allclose(y[4:], col, rtol=0, atol=1e-6 * max(1.0, scale))
 
 
+@pytest.mark.parametrize("case", ["hand", "table1_case1"])
+def test_backward_state_and_forward_dense_output_give_the_same_costate(
+    case, acrobot_case, monkeypatch
+):
+    # The costate runs along a state integrated backwards beside it; with no drift allowed
+    # every arc is redone along the forward dense output instead. Both are DOP853 at 1e-12.
+    import acrobot_ocp.pmp as pmp
+
+    if case == "hand":
+        problem, arcs, _ = acrobot_case
+    else:
+        problem = load_problem(f"{case}.toml")
+        arcs = as_arcs(problem, pytest.importorskip("acrobot_ocp.simulate").simulate(problem))
+    fast = propagate(problem, arcs)
+    assert all(isinstance(stm, pmp.partial) for stm in fast.stm)  # the backward state held
+    monkeypatch.setattr(pmp, "BACKWARD_DRIFT", -1.0)
+    slow = propagate(problem, arcs)
+    assert not any(isinstance(stm, pmp.partial) for stm in slow.stm)
+    scale = float(np.max(np.abs(slow.phi_nodes)))
+    np.testing.assert_allclose(fast.phi_nodes, slow.phi_nodes, rtol=0, atol=1e-9 * scale)
+    t_mid = 0.5 * (fast.boundaries[1] + fast.boundaries[2])
+    np.testing.assert_allclose(fast.Phi(t_mid), slow.Phi(t_mid), rtol=0, atol=1e-8 * scale)
+
+
 def test_stm_against_finite_differences_of_the_flow(acrobot_case):
     # Phi(t, tf) = (d z(tf) / d z(t))^T: row i of Phi is the sensitivity of z(tf) to z_i(t).
     problem, arcs, _ = acrobot_case
