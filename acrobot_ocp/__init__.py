@@ -26,6 +26,7 @@ from .model import SymbolicModel, derive
 from .ocp import CVODES, RK4, OCPResult, count_switches, solve_min_time
 from .optimal import (
     OptimalResult,
+    default_processes,
     refine,
     second_order_check,
     shoot_indirect,
@@ -87,6 +88,7 @@ __all__ = [
     "available_models",
     "compare_case",
     "count_switches",
+    "default_processes",
     "derive",
     "detect_structure",
     "double_integrator_optimum",

@@ -55,6 +55,7 @@ __all__ = [
     "OptimalTrajectory",
     "SwitchingTimeSolution",
     "costate_from_multiplier",
+    "default_processes",
     "dense_trajectory",
     "refine",
     "second_order_check",
@@ -1479,9 +1480,15 @@ def _search_in_worker(job: tuple[list[float], list[float]]) -> SwitchingTimeSolu
     )  # fmt: skip
 
 
-def _default_processes() -> int:
-    """The usable CPUs where forking is safe (see :func:`~acrobot_ocp._fork.fork_is_safe`),
-    else 1, and 1 in any multiprocessing child (a sweep's workers already use every core)."""
+def default_processes() -> int:
+    """Number of processes :func:`refine` uses when ``processes`` is not given.
+
+    Returns
+    -------
+    int
+        The usable CPUs where forking is safe (see :func:`~acrobot_ocp._fork.fork_is_safe`),
+        else 1, and 1 in any multiprocessing child (a sweep's workers already use every core).
+    """
     if multiprocessing.parent_process() is not None or not fork_is_safe():
         return 1
     usable = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
@@ -1574,10 +1581,11 @@ def refine(
         multiprocessing child (a sweep's workers). An explicit number forks wherever the
         fork start method exists. A start's solve depends only on its inputs (IPOPT builds
         its algorithm afresh per call) and the solutions are recorded in the starts' order,
-        so the result is the same for any number. On 2 cores the search with structure
-        rounds ran 1.55x faster (median; 1.06x to 2.1x over the 23 suite cases: a round's
-        starts take unequal times; not measured again with the field). Should a worker die
-        or the fork fail, the search goes on in this process.
+        so the result is the same for any number. On 2 cores the whole refinement (field,
+        search and checks) runs 1.37x faster than serially (median; 1.20x to 1.54x over the
+        23 suite cases, the same ``tf`` on all 23): the stages fork one at a time and their
+        two halves take unequal times. Should a worker die or the fork fail, the search goes
+        on in this process.
         Where the search forks, so does the field of extremals (half of its directions in a
         forked child), and so do two checks: the second-order Hessian is computed in a
         forked child beside the indirect shooting, and the doubling check beside the PMP
@@ -1683,7 +1691,7 @@ def refine(
 
             extremals = sample_extremals(
                 problem, t_max=FIELD_HORIZON * reference, samples=field_samples, seed=seed,
-                fork=(processes if processes is not None else _default_processes()) > 1,
+                fork=(processes if processes is not None else default_processes()) > 1,
             )  # fmt: skip
             field_used = extremals.starts(field_starts)
             for j, (t_hit, u, d) in enumerate(field_used):
@@ -1766,7 +1774,7 @@ def refine(
     # The starts of a round run in forked workers; they live for the search only. A fork
     # starts every worker at once: no more than a round has starts (5 moves + perturbations).
     widest = max(len(starts), (5 if neighbours else 0) + n_starts)
-    workers = min(processes if processes is not None else _default_processes(), widest)
+    workers = min(processes if processes is not None else default_processes(), widest)
     if workers > 1:
         pool = ProcessPoolExecutor(
             workers, mp_context=multiprocessing.get_context("fork"),

@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from acrobot_ocp import load_problems
 from acrobot_ocp.ocp import solve_min_time
-from acrobot_ocp.optimal import _default_processes, refine
+from acrobot_ocp.optimal import default_processes, refine
 from acrobot_ocp.simulate import simulate
 from benchmarks._harness import machine_header, markdown_table
 
@@ -105,7 +105,7 @@ def main(quick: bool = False, processes: int | None = None) -> str:
         "## Time-optimal chain (bench_optimal)",
         "",
         machine_header(),
-        f"Search processes: {processes if processes is not None else _default_processes()} "
+        f"Search processes: {processes if processes is not None else default_processes()} "
         "(forked; 1 = serial search).",
         "",
         "Wall time per case, s, by stage (one run per case; the first case includes the",

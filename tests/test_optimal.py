@@ -178,11 +178,11 @@ def test_no_forked_search_inside_a_pool_worker_or_where_a_fork_is_unsafe(monkeyp
 
     monkeypatch.setattr(optimal.os, "sched_getaffinity", lambda pid: set(range(4)), raising=False)
     monkeypatch.setattr(optimal, "fork_is_safe", lambda: True)
-    assert optimal._default_processes() == 4
+    assert optimal.default_processes() == 4
     with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork")) as pool:
-        assert pool.submit(optimal._default_processes).result() == 1  # the patches carry over
+        assert pool.submit(optimal.default_processes).result() == 1  # the patches carry over
     monkeypatch.setattr(optimal, "fork_is_safe", lambda: False)
-    assert optimal._default_processes() == 1
+    assert optimal.default_processes() == 1
 
 
 def test_a_fork_beside_another_thread_is_unsafe():
