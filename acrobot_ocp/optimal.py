@@ -314,8 +314,9 @@ def _sto_hessian(
     # adjoints[k] is the adjoint of x_k (k = 0..m); arc k is seeded with adjoints[k + 1].
     Hm = np.zeros((m, m))
     for j in range(m):
-        tangents = [np.zeros(nx)]
-        for k in range(m):
+        # The arcs before arc j do not move with d_j: their tangents are zero, not computed.
+        tangents = [np.zeros(nx)] * (j + 1)
+        for k in range(j, m):
             dd = 1.0 if k == j else 0.0
             tangents.append(
                 np.array(arcs[k].tangent(xs[k], d[k], controls[k], tangents[k], dd)).reshape(-1)
