@@ -210,10 +210,11 @@ def test_backward_state_and_forward_dense_output_give_the_same_costate(
         problem = load_problem(f"{case}.toml")
         arcs = as_arcs(problem, pytest.importorskip("acrobot_ocp.simulate").simulate(problem))
     fast = propagate(problem, arcs)
-    assert all(isinstance(stm, pmp.partial) for stm in fast.stm)  # the backward state held
+    backward = slice(4, None)  # Phi's rows of the joint (z, Phi) output
+    assert all(rows == backward for stm in fast.stm for rows in stm.rows)  # no drift
     monkeypatch.setattr(pmp, "BACKWARD_DRIFT", -1.0)
     slow = propagate(problem, arcs)
-    assert not any(isinstance(stm, pmp.partial) for stm in slow.stm)
+    assert not any(rows == backward for stm in slow.stm for rows in stm.rows)
     scale = float(np.max(np.abs(slow.phi_nodes)))
     np.testing.assert_allclose(fast.phi_nodes, slow.phi_nodes, rtol=0, atol=1e-9 * scale)
     t_mid = 0.5 * (fast.boundaries[1] + fast.boundaries[2])
