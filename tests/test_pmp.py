@@ -19,7 +19,7 @@ from scipy.integrate import solve_ivp
 from acrobot_ocp.dynamics import make_acrobot
 from acrobot_ocp.plots import plot_hamiltonian, plot_switching
 from acrobot_ocp.pmp import ControlArcs, PMPReport, as_arcs, propagate, verify
-from acrobot_ocp.problem import Problem, load_problem
+from acrobot_ocp.problem import Problem, load_problem, load_problems
 from acrobot_ocp.reference import DoubleIntegrator, double_integrator_optimum
 
 TIGHT = {"method": "DOP853", "rtol": 1e-12, "atol": 1e-12}
@@ -219,6 +219,23 @@ def test_backward_state_and_forward_dense_output_give_the_same_costate(
     np.testing.assert_allclose(fast.phi_nodes, slow.phi_nodes, rtol=0, atol=1e-9 * scale)
     t_mid = 0.5 * (fast.boundaries[1] + fast.boundaries[2])
     np.testing.assert_allclose(fast.Phi(t_mid), slow.Phi(t_mid), rtol=0, atol=1e-8 * scale)
+
+
+def test_costate_over_a_two_second_arc_as_accurate_as_a_tighter_integration(monkeypatch):
+    # random20_14's optimum (its fourth arc lasts 2.0 s): with the backward state run over
+    # whole arcs Phi was 7.6e-11 (relative) from a 1e-13 integration, restarted every 0.5 s
+    # it is 1.9e-11, as accurate as along the forward dense output.
+    import acrobot_ocp.pmp as pmp
+
+    problem = next(p for p in load_problems(["random20.toml"]) if p.name == "random20_14")
+    times = [0.0, 0.386980651, 1.068718751, 1.884472371, 3.890447057, 4.277948792]
+    arcs = [(times[k], times[k + 1], -4.0 * (-1.0) ** k) for k in range(5)]
+    flow = propagate(problem, arcs)
+    assert [len(stm.parts) for stm in flow.stm] == [1, 2, 2, 5, 1]
+    monkeypatch.setattr(pmp, "BACKWARD_DRIFT", -1.0)  # along the forward dense output
+    reference = propagate(problem, arcs, rtol=1e-13, atol=1e-13).phi_nodes
+    scale = float(np.max(np.abs(reference)))
+    np.testing.assert_allclose(flow.phi_nodes, reference, rtol=0, atol=4e-11 * scale)
 
 
 def test_stm_against_finite_differences_of_the_flow(acrobot_case):
