@@ -226,7 +226,8 @@ class ArcFlow:
     from the forward state at each segment's end, rather than coming from the forward dense
     output (which costs an interpolation per stage); restarted every 0.5 s it stays as
     accurate (``Phi`` within 2e-11 of a 1e-13 integration, median of the 23 suite cases,
-    optimal and feedback), where over whole arcs of 2 s it was 5x less accurate. A segment
+    optimal and feedback), where over a whole arc of 2 s it was 4x less accurate (7.6e-11
+    against 1.9e-11 on random20_14's optimum). A segment
     whose backward state drifts more than ``BACKWARD_DRIFT`` from the forward one is redone
     along the forward dense output.
 
