@@ -227,9 +227,8 @@ class ArcFlow:
     output (which costs an interpolation per stage); restarted every 0.5 s it stays as
     accurate (``Phi`` within 2e-11 of a 1e-13 integration, median of the 23 suite cases,
     optimal and feedback), where over a whole arc of 2 s it was 4x less accurate (7.6e-11
-    against 1.9e-11 on random20_14's optimum). A segment
-    whose backward state drifts more than ``BACKWARD_DRIFT`` from the forward one is redone
-    along the forward dense output.
+    against 1.9e-11 on random20_14's optimum). A segment whose backward state drifts more
+    than ``BACKWARD_DRIFT`` from the forward one is redone along the forward dense output.
 
     ``z_nodes`` and ``phi_nodes`` hold the values at the arc boundaries as the integrator ends
     there; they are more accurate than the dense interpolants between steps (DOP853's dense
