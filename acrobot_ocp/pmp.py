@@ -299,6 +299,8 @@ class _Segments:
         k = np.clip(np.searchsorted(self.starts, t_arr, side="right") - 1, 0, len(self.parts) - 1)
         if t_arr.ndim == 0:
             return np.asarray(self.parts[int(k)](t_arr))[self.rows[int(k)]]
+        if t_arr.size == 0:  # (rows, 0), as an OdeSolution gives
+            return np.asarray(self.parts[0](self.starts[:1]))[self.rows[0]][:, :0]
         out = None
         for j in np.unique(k):
             mask = k == j

@@ -201,7 +201,8 @@ def test_backward_state_and_forward_dense_output_give_the_same_costate(
     case, acrobot_case, monkeypatch
 ):
     # The costate runs along a state integrated backwards beside it; with no drift allowed
-    # every arc is redone along the forward dense output instead. Both are DOP853 at 1e-12.
+    # every segment is redone along the forward dense output instead. Both are DOP853 at
+    # 1e-12. Empty times give an empty (rows, 0) array, as an OdeSolution does.
     import acrobot_ocp.pmp as pmp
 
     if case == "hand":
@@ -218,6 +219,7 @@ def test_backward_state_and_forward_dense_output_give_the_same_costate(
     scale = float(np.max(np.abs(slow.phi_nodes)))
     np.testing.assert_allclose(fast.phi_nodes, slow.phi_nodes, rtol=0, atol=1e-9 * scale)
     t_mid = 0.5 * (fast.boundaries[1] + fast.boundaries[2])
+    assert fast.stm[0](np.zeros(0)).shape == (16, 0) and fast.state[0](np.zeros(0)).shape == (4, 0)
     np.testing.assert_allclose(fast.Phi(t_mid), slow.Phi(t_mid), rtol=0, atol=1e-8 * scale)
 
 
