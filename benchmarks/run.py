@@ -6,9 +6,14 @@ calls each one in a fresh Python process (so that caches warmed by one benchmark
 the next, and a crash stays a row of the report), then prints a single document: the machine
 header once, and per benchmark its title, table and wall time. The README quotes it.
 
+The peer benchmark (``bench_peers``: rockit, Drake, the textbook ``Opti``, each refereed by
+``verify_control``) needs the optional packages (``pip install ".[peers]"``) and minutes, so it
+is not part of the default run: ``--peers`` runs it alone (``--only bench_peers`` too).
+
 Usage::
 
     python -m benchmarks [--quick] [--out FILE] [--only NAME ...]
+    python -m benchmarks --peers [--quick]
     python benchmarks/run.py --quick
 """
 
@@ -36,9 +41,15 @@ _CHILD = (
 )
 
 
-def discover() -> list[str]:
-    """Module names of the benchmarks (``bench_*.py`` in this folder), sorted."""
-    return sorted(p.stem for p in (ROOT / "benchmarks").glob("bench_*.py"))
+#: Benchmarks left out of the default run (optional packages, long): run them by name.
+OPTIONAL = ("bench_peers",)
+
+
+def discover(*, optional: bool = True) -> list[str]:
+    """Module names of the benchmarks (``bench_*.py`` in this folder), sorted; without the
+    :data:`OPTIONAL` ones when ``optional`` is false."""
+    names = sorted(p.stem for p in (ROOT / "benchmarks").glob("bench_*.py"))
+    return names if optional else [n for n in names if n not in OPTIONAL]
 
 
 def _title(name: str) -> str:
@@ -80,9 +91,12 @@ def run_one(name: str, *, quick: bool = False, timeout: float | None = None) -> 
 def run_all(
     *, quick: bool = False, only: Sequence[str] | None = None, timeout: float | None = None
 ) -> str:
-    """Run the benchmarks (all, or those named in ``only``) and return the Markdown document."""
+    """Run the benchmarks (all but :data:`OPTIONAL`, or those named in ``only``) and return the
+    Markdown document."""
     names = discover()
-    if only:
+    if not only:
+        names = discover(optional=False)
+    else:
         wanted = [n if n.startswith("bench_") else f"bench_{n}" for n in only]
         unknown = sorted(set(wanted) - set(names))
         if unknown:
@@ -113,9 +127,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", metavar="FILE", help="also write the report to FILE")
     parser.add_argument("--only", nargs="+", metavar="NAME", help="run only these benchmarks")
     parser.add_argument("--timeout", type=float, default=None, help="seconds allowed per benchmark")
+    parser.add_argument(
+        "--peers",
+        action="store_true",
+        help="run the peer benchmark (bench_peers: rockit, Drake, Opti; pip install '.[peers]')",
+    )
     args = parser.parse_args(argv)
+    only = [*(args.only or []), *(["bench_peers"] if args.peers else [])]
     try:
-        text = run_all(quick=args.quick, only=args.only, timeout=args.timeout)
+        text = run_all(quick=args.quick, only=only or None, timeout=args.timeout)
     except ValueError as exc:
         print(f"benchmarks: error: {exc}", file=sys.stderr)
         return 2
