@@ -11,9 +11,9 @@ from __future__ import annotations
 import json
 import math
 
-import matplotlib
 import numpy as np
 import pytest
+from matplotlib.figure import Figure
 
 import acrobot_ocp as ao
 from acrobot_ocp.referee import (
@@ -186,7 +186,7 @@ def test_report_is_plain_data_and_plots(case3):
     early = verify_control(problem, ExternalControl("zoh", direct.t_nodes, direct.u).truncated(1.0))
     assert early.to_dict()["t_reach"] is None
     fig = v.plot()
-    assert isinstance(fig, matplotlib.figure.Figure)
+    assert isinstance(fig, Figure)
     assert len(fig.axes[0].lines) >= 4  # re-simulated, claimed nodes, surface, tf, arrival
     fig2 = plot_verification(early, fig=fig)
     assert fig2 is fig
