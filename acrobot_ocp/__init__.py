@@ -6,6 +6,7 @@ field of extremals -> true optimum -> Pontryagin check -> comparison -> sweeps; 
 and plotting.
 """
 
+from .caching import cache_info, clear_caches
 from .codegen import ModelFunctions, generate
 from .compare import CaseComparison, Comparison, compare_case
 from .dynamics import Acrobot, ControlAffineModel, make_acrobot
@@ -86,6 +87,8 @@ __all__ = [
     "__version__",
     "animate",
     "available_models",
+    "cache_info",
+    "clear_caches",
     "compare_case",
     "count_switches",
     "default_processes",

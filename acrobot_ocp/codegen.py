@@ -23,13 +23,13 @@ import tempfile
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
-from functools import cache
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 import sympy as sp
 
+from .caching import model_cache
 from .model import SymbolicModel, derive
 from .params import AcrobotParams
 
@@ -78,7 +78,7 @@ def _sources(model: SymbolicModel) -> dict[str, tuple[sp.Matrix, bool]]:
     }
 
 
-@cache
+@model_cache(maxsize=64)
 def _lambdified(name: str, module: str) -> tuple[Callable[..., list], tuple[int, int]]:
     """Lambdify one model function, with the constants as trailing arguments (cached)."""
     model = derive()

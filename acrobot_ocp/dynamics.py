@@ -12,13 +12,13 @@ Any other control-affine model used with the solvers (for instance the double in
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
 from pathlib import Path
 from typing import Protocol
 
 import casadi as ca
 import numpy as np
 
+from .caching import model_cache
 from .codegen import ModelFunctions, generate
 from .params import AcrobotParams, load_model
 
@@ -79,6 +79,13 @@ class Acrobot:
     params: AcrobotParams
     functions: ModelFunctions = field(repr=False)
     nx: int = 4
+
+    @property
+    def cache_key(self) -> tuple[AcrobotParams, bool]:
+        """What the numeric functions depend on: the parameters and whether they are compiled.
+
+        Equal keys mean interchangeable models, so solver caches are shared between them."""
+        return (self.params, self.functions.compiled is not None)
 
     @property
     def name(self) -> str:
@@ -182,7 +189,7 @@ class Acrobot:
         return ca.Function("S", [z], [self.casadi["energy"](z) - self.E_uu + eps], ["z"], ["S"])
 
 
-@lru_cache(maxsize=16)
+@model_cache(maxsize=16)
 def _cached(params: AcrobotParams, compiled: bool) -> Acrobot:
     return Acrobot(params=params, functions=generate(params, compiled=compiled))
 

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache, partial
+from functools import partial
 from typing import Any
 
 import casadi as ca
@@ -33,13 +33,14 @@ import numpy as np
 from scipy.stats import norm, qmc
 
 from ._fork import side_by_side
+from .caching import model_cache
 from .io import to_plain
 from .problem import Problem
 
 __all__ = ["ExtremalField", "sample_extremals"]
 
 
-@lru_cache(maxsize=16)
+@model_cache(maxsize=16)
 def _costate_step(model: Any) -> ca.Function:
     """``(y, h, beta) -> (y(h), b^T lam(h))`` for ``y = (z, lam)``: one RK4 step of the
     extremal, the costate renormalised (only its direction matters); compiled to C when a

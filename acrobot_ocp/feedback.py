@@ -16,12 +16,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 import scipy.linalg
 
+from .caching import model_cache
 from .dynamics import Acrobot, as_state
 
 __all__ = [
@@ -87,7 +87,7 @@ def switching_function(model: Acrobot, z: object) -> float | np.ndarray:
     return model.Ehat(z) * model.chi(z)
 
 
-@lru_cache(maxsize=16)
+@model_cache(maxsize=16)
 def _grad_s_function(model: Acrobot) -> ca.Function:
     z = ca.SX.sym("z", 4)
     s = (model.casadi["energy"](z) - model.E_uu) * model.casadi["chi"](z)

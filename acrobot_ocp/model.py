@@ -14,9 +14,10 @@ model substitutes the values of :class:`~acrobot_ocp.params.AcrobotParams`.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import sympy as sp
+
+from .caching import model_cache
 
 __all__ = ["SymbolicModel", "derive", "physical_symbols"]
 
@@ -154,7 +155,7 @@ def _to_constants(expr: sp.Expr, c: dict[str, sp.Symbol]) -> sp.Expr:
     return out
 
 
-@lru_cache(maxsize=1)
+@model_cache(maxsize=1)
 def derive() -> SymbolicModel:
     """Derive the acrobot symbolically (cached; the result is immutable).
 

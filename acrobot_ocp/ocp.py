@@ -24,12 +24,12 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from functools import lru_cache
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
+from .caching import model_cache
 from .dynamics import ControlAffineModel
 from .io import to_plain
 from .problem import Problem
@@ -289,7 +289,7 @@ def _interval_functions(model: ControlAffineModel, substeps: int, compiled: bool
     return dict(_interval_functions_cached(model, substeps, compiled))
 
 
-@lru_cache(maxsize=32)
+@model_cache(maxsize=32)
 def _interval_functions_cached(
     model: ControlAffineModel, substeps: int, compiled: bool
 ) -> tuple[tuple[str, ca.Function], ...]:
@@ -461,7 +461,7 @@ def _build_rk4(
     return _Built(solver=solver, nx=nx, ng=ng, N=N, defects=defects, grad_v=grad_v)
 
 
-@lru_cache(maxsize=32)
+@model_cache(maxsize=32)
 def _build(
     model: ControlAffineModel,
     N: int,
@@ -1112,7 +1112,7 @@ def solve_min_time(
     )
 
 
-@lru_cache(maxsize=32)
+@model_cache(maxsize=32)
 def _terminal_in_eps_cached(model: ControlAffineModel) -> bool:
     return _terminal_in_eps(model) is not None
 

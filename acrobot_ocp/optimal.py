@@ -39,13 +39,14 @@ from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
-from functools import lru_cache, partial
+from functools import partial
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from ._fork import become_worker, fork_is_safe, side_by_side, terminate_workers
+from .caching import model_cache
 from .io import to_plain
 from .problem import Problem
 
@@ -121,7 +122,7 @@ def _step_sx(model: Any, costate: bool, stages: int) -> ca.Function:
     return ca.Function("step", [x, h, u], [_extrapolated_midpoint(rhs, x, h, stages)])
 
 
-@lru_cache(maxsize=64)
+@model_cache(maxsize=64)
 def _step(model: Any, costate: bool, stages: int) -> ca.Function:
     """The step of :func:`_step_sx` compiled to C with the derivatives the chain uses.
 
@@ -145,7 +146,7 @@ def _step(model: Any, costate: bool, stages: int) -> ca.Function:
     return lib[sx.name()] if lib is not None else sx
 
 
-@lru_cache(maxsize=512)
+@model_cache(maxsize=512)
 def _arc_flow(model: Any, n: int, costate: bool, stages: int, nodes: bool = False) -> ca.Function:
     """``(x0, d, u) -> x(d)`` by ``n`` equal steps (``nodes``: all ``n`` step ends, ``dim x n``)."""
     step = _step(model, costate, stages)
@@ -190,7 +191,7 @@ class _ArcDerivatives:
     hvp: ca.Function  # (x0, d, u, lam, dx0, dd, dlam) -> (nx + 1,)
 
 
-@lru_cache(maxsize=256)
+@model_cache(maxsize=256)
 def _arc_derivatives(model: Any, n: int, stages: int) -> _ArcDerivatives:
     flow = _arc_flow(model, n, False, stages)
     nx = int(model.nx)
@@ -223,7 +224,7 @@ def _terminal(model: Any, eps: float) -> tuple[ca.Function, int]:
     return g, int(g.size1_out(0))
 
 
-@lru_cache(maxsize=64)
+@model_cache(maxsize=64)
 def _terminal_derivatives(model: Any, eps: float) -> tuple[ca.Function, ca.Function]:
     """``z -> (g, dg/dz)`` and ``(z, nu) -> d^2 (nu^T g)/dz^2`` of the terminal constraint."""
     g_fun, ng = _terminal(model, eps)
@@ -331,7 +332,7 @@ def _sto_hessian(
     return 0.5 * (Hm + Hm.T)
 
 
-@lru_cache(maxsize=256)
+@model_cache(maxsize=256)
 def _sto_solver(
     model: Any, eps: float, steps: tuple[int, ...], stages: int, ipopt: tuple
 ) -> ca.Function:
@@ -829,7 +830,7 @@ def model_nx(problem: Problem) -> int:
 
 
 # --------------------------------------------------------------------------- indirect shooting
-@lru_cache(maxsize=128)
+@model_cache(maxsize=128)
 def _shooting_function(
     model: Any, eps: float, steps: tuple[int, ...], stages: int
 ) -> tuple[ca.Function, ca.Function]:
@@ -863,7 +864,7 @@ def _shooting_function(
     )
 
 
-@lru_cache(maxsize=128)
+@model_cache(maxsize=128)
 def _backward_costate(model: Any, eps: float, steps: tuple[int, ...], stages: int) -> ca.Function:
     """``(z_tf, nu, d, u) -> (lam(0), lam(tf))``: costate integrated back from transversality."""
     nx = int(model.nx)

@@ -39,6 +39,11 @@ class DoubleIntegrator:
     casadi: dict[str, ca.Function] = field(default_factory=_double_integrator_functions, repr=False)
 
     @property
+    def cache_key(self) -> str:
+        """Every double integrator is the same model (see :mod:`acrobot_ocp.caching`)."""
+        return self.name
+
+    @property
     def b(self) -> np.ndarray:
         return np.array([0.0, 1.0])
 

@@ -255,3 +255,22 @@ def test_as_state():
     assert as_state(np.zeros((3, 2)), nx=2, what="x").shape == (3, 2)
     with pytest.raises(ValueError, match=r"^x must have shape \(2,\)"):
         as_state(np.zeros(4), nx=2, what="x")
+
+
+def test_model_caches_are_keyed_by_parameters_and_clear_in_one_call():
+    """Two models built from equal parameters share their cached solvers; ``clear_caches``
+    empties every cache, after which the same call builds a fresh object."""
+    from acrobot_ocp import cache_info, clear_caches
+    from acrobot_ocp.dynamics import Acrobot
+    from acrobot_ocp.feedback import _grad_s_function
+
+    first = make_acrobot("banavar_mahindrakar")
+    twin = Acrobot(params=first.params, functions=first.functions)
+    assert twin is not first and twin.cache_key == first.cache_key
+    f = _grad_s_function(first)
+    assert _grad_s_function(twin) is f
+    info = cache_info()
+    assert info["acrobot_ocp.feedback._grad_s_function"]["entries"] >= 1
+    clear_caches()
+    assert all(v["entries"] == 0 for v in cache_info().values())
+    assert _grad_s_function(first) is not f
