@@ -11,16 +11,24 @@ from __future__ import annotations
 import ast
 import math
 import operator
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any
+from typing import Any, Literal, overload
 
 import casadi as ca
 import numpy as np
 
 from .dynamics import Acrobot, ControlAffineModel, as_state, make_acrobot
+from .options import (
+    OPTIONS,
+    DirectOptions,
+    FeedbackOptions,
+    RefineOptions,
+    options_class,
+    settings_keys,
+)
 from .params import DEFAULT_MODEL, data_dir, read_toml
 
 __all__ = [
@@ -33,47 +41,27 @@ __all__ = [
     "parse_number",
 ]
 
-#: Keys allowed in each per-method settings table of a problem file. The methods document
-#: what each key means; a key not listed here is a typo and rejected when the file is read.
-SETTINGS_KEYS: dict[str, frozenset[str]] = {
-    "feedback": frozenset(
-        {
-            "max_time",
-            "max_switches",
-            "rtol",
-            "atol",
-            "on_B_tol",
-            "balance",
-            "Q",
-            "R",
-            "catch_level",
-            "law",
-            "max_step",
-            "hold_time",
-            "kick_duration",
-        }
-    ),
-    "direct": frozenset(
-        {"N", "substeps", "integrator", "tf_max", "max_iter", "tol", "warm_start", "fallback"}
-    ),
-    "optimal": frozenset(
-        {"seed", "n_starts", "N_list", "tol", "max_arcs", "max_rounds", "explore_margin"}
-    ),
-}
+#: Keys allowed in each per-method settings table of a problem file: the fields of the
+#: table's options class in :mod:`acrobot_ocp.options`, where each key's type, default, range
+#: and meaning are documented. A key not listed here is a typo and rejected when the file is read.
+SETTINGS_KEYS: dict[str, frozenset[str]] = settings_keys()
 
 #: Top-level keys of a problem file.
 PROBLEM_KEYS = frozenset({"model", "z0", "beta", "eps", "delta", "name", "description"}) | set(
     SETTINGS_KEYS
 )
 
-_BINARY = {
+_BINARY: dict[type[ast.operator], Callable[[float, float], float]] = {
     ast.Add: operator.add,
     ast.Sub: operator.sub,
     ast.Mult: operator.mul,
     ast.Div: operator.truediv,
     ast.Pow: operator.pow,
 }
-_UNARY = {ast.USub: operator.neg, ast.UAdd: operator.pos}
+_UNARY: dict[type[ast.unaryop], Callable[[float], float]] = {
+    ast.USub: operator.neg,
+    ast.UAdd: operator.pos,
+}
 _NAMES = {"pi": math.pi, "e": math.e, "tau": math.tau}
 
 
@@ -118,6 +106,20 @@ def _positive(value: object, name: str) -> float:
     return x
 
 
+class _DefaultDelta(float):
+    """The kick ``delta`` when none was given: 0.01 N m, or ``beta`` when that is smaller.
+
+    A float that remembers it was not given, so that a problem copied with a smaller ``beta``
+    (:meth:`Problem.replace`) takes the default again instead of blaming a ``delta`` nobody set.
+    """
+
+    __slots__ = ()
+
+
+#: Kick of the global energy law on ``B`` unless the problem gives one, N m.
+DEFAULT_DELTA = 0.01
+
+
 @dataclass(frozen=True, eq=False)
 class Problem:
     """A minimum-time swing-up problem.
@@ -135,18 +137,20 @@ class Problem:
         the energy range ``E_uu - E_dd`` of the acrobot.
     delta : float
         Kick of the global energy law on the equilibrium set ``B``, N m (``0 <= delta <= beta``).
+        Default 0.01 N m, or ``beta`` when ``beta`` is smaller.
     name : str
         Label used in tables and file names.
     settings : mapping
-        Per-method settings tables (``feedback``, ``direct``, ``optimal``); see
-        :data:`SETTINGS_KEYS`.
+        Per-method settings tables (``feedback``, ``direct``, ``optimal``; see
+        :data:`SETTINGS_KEYS`), validated by the options classes of :mod:`acrobot_ocp.options`
+        when the problem is built and kept as given; :meth:`options` returns them validated.
     """
 
     model: ControlAffineModel
     z0: np.ndarray
     beta: float
     eps: float = 0.1
-    delta: float = 0.01
+    delta: float = _DefaultDelta(DEFAULT_DELTA)
     name: str = "problem"
     settings: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     description: str = ""
@@ -160,9 +164,14 @@ class Problem:
         object.__setattr__(self, "z0", z0)
         object.__setattr__(self, "beta", _positive(self.beta, "beta"))
         object.__setattr__(self, "eps", _positive(self.eps, "eps"))
-        delta = parse_number(self.delta, what="delta")
-        if not math.isfinite(delta) or not 0.0 <= delta <= self.beta:
-            raise ValueError(f"delta must lie in [0, beta] = [0, {self.beta}], got {self.delta!r}")
+        if isinstance(self.delta, _DefaultDelta):
+            delta: float = _DefaultDelta(min(DEFAULT_DELTA, self.beta))
+        else:
+            delta = parse_number(self.delta, what="delta")
+            if not math.isfinite(delta) or not 0.0 <= delta <= self.beta:
+                raise ValueError(
+                    f"delta must lie in [0, beta] = [0, {self.beta}], got {self.delta!r}"
+                )
         object.__setattr__(self, "delta", delta)
         if isinstance(self.model, Acrobot):
             energies = self.model.equilibrium_energies()
@@ -172,7 +181,12 @@ class Problem:
                     f"eps = {self.eps} must be smaller than the energy range E_uu - E_dd = "
                     f"{gap:.6g} J: the surface Ehat = -eps would lie below the lowest energy"
                 )
-        unknown = sorted(set(self.settings) - set(SETTINGS_KEYS))
+        self._check_settings()
+
+    def _check_settings(self) -> None:
+        if not isinstance(self.settings, Mapping):
+            raise ValueError(f"settings must be a mapping of tables, got {self.settings!r}")
+        unknown = sorted(set(self.settings) - set(SETTINGS_KEYS), key=str)
         if unknown:
             raise ValueError(
                 f"unknown settings section(s) {unknown}; allowed: {sorted(SETTINGS_KEYS)}"
@@ -180,14 +194,60 @@ class Problem:
         for section, table in self.settings.items():
             if not isinstance(table, Mapping):
                 raise ValueError(f"settings [{section}] must be a table, got {table!r}")
-            bad = sorted(set(table) - SETTINGS_KEYS[section])
-            if bad:
-                raise ValueError(
-                    f"unknown key(s) {bad} in [{section}]; "
-                    f"allowed: {sorted(SETTINGS_KEYS[section])}"
-                )
+            OPTIONS[section].from_table(table)
         frozen = {k: MappingProxyType(dict(v)) for k, v in self.settings.items()}
         object.__setattr__(self, "settings", MappingProxyType(frozen))
+
+    @overload
+    def options(self, method: Literal["feedback"]) -> FeedbackOptions: ...
+    @overload
+    def options(self, method: Literal["direct"]) -> DirectOptions: ...
+    @overload
+    def options(self, method: Literal["optimal"]) -> RefineOptions: ...
+    @overload
+    def options(self, method: str) -> Any: ...
+
+    def options(self, method: str) -> Any:
+        """The validated options of one settings table (defaults where the table has none).
+
+        Parameters
+        ----------
+        method : {"feedback", "direct", "optimal"}
+            The table: :class:`~acrobot_ocp.options.FeedbackOptions`,
+            :class:`~acrobot_ocp.options.DirectOptions` or
+            :class:`~acrobot_ocp.options.RefineOptions`.
+        """
+        # Cheap (a dozen keys), and the table was checked when the problem was built.
+        return options_class(method).from_table(self.section(method))
+
+    @property
+    def already_reached(self) -> bool:
+        """``z0`` lies on the target or beyond it: ``S(z0) >= 0``, the minimum time is 0.
+
+        For a vector terminal constraint (a target point), ``g(z0) = 0``.
+        """
+        value = np.asarray(self.S(self.z0), dtype=float)
+        return bool(value >= 0.0) if value.size == 1 else bool(np.all(value == 0.0))
+
+    def require_unreached(self, where: str = "") -> None:
+        """Raise a one-line ``ValueError`` when :attr:`already_reached`: nothing to solve.
+
+        Solvers of the minimum time call this at their entry, so that such a problem is
+        reported as what it is (tf = 0) and not as a failing bound further down.
+        """
+        if not self.already_reached:
+            return
+        value = np.asarray(self.S(self.z0), dtype=float).reshape(-1)
+        where_z0 = (
+            f"at or above the target surface (S(z0) = {value[0]:.6g} >= 0)"
+            if value.size == 1
+            else "on the target point (g(z0) = 0)"
+        )
+        prefix = f"{where}: " if where else ""
+        raise ValueError(
+            f"{prefix}{self.name}: z0 is already {where_z0}: the target is reached at tf = 0, "
+            "nothing to solve"
+        )
 
     def section(self, method: str) -> Mapping[str, Any]:
         """Settings table of one method (empty when the file has none)."""
@@ -221,7 +281,7 @@ class Problem:
             "z0": self.z0.tolist(),
             "beta": self.beta,
             "eps": self.eps,
-            "delta": self.delta,
+            "delta": float(self.delta),
             "settings": {k: dict(v) for k, v in self.settings.items()},
         }
 
@@ -249,12 +309,16 @@ def _problem_from_table(
             raise ValueError(f"{origin}: [{k}] must be a table")
     try:
         z0 = [parse_number(v, what=f"z0[{i}]") for i, v in enumerate(z0_raw)]
+        for i, v in enumerate(z0):
+            if not math.isfinite(v):
+                raise ValueError(f"z0[{i}] must be a finite number, got {z0_raw[i]!r}")
         return Problem(
             model=make_acrobot(model_ref),
             z0=np.array(z0),
             beta=table["beta"],
             eps=table.get("eps", 0.1),
-            delta=table.get("delta", 0.01),
+            # Absent: the default, which follows beta (a delta nobody wrote is never blamed).
+            delta=table.get("delta", _DefaultDelta(DEFAULT_DELTA)),
             name=str(table.get("name", default_name)),
             settings=settings,
             description=str(table.get("description", "")),
