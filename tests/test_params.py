@@ -182,6 +182,31 @@ def test_invalid_value_in_file_names_file_and_field(tmp_path):
         load_model(path)
 
 
+@pytest.mark.parametrize(
+    ("key", "value", "pattern"),
+    [
+        ("m1", "0.0", "must be positive"),
+        ("m2", "-2.0", "must be positive"),
+        ("l1", "0", "must be positive"),
+        ("l2", "-1.0", "must be positive"),
+        ("m1", "nan", "must be finite"),
+        ("l2", "nan", "must be finite"),
+        ("lc1", "nan", "must be finite"),
+        ("I2", "inf", "must be finite"),
+        ("m2", '"2.0"', "must be a number"),
+    ],
+)
+def test_toml_masses_and_lengths_are_checked_by_name(tmp_path, key, value, pattern):
+    """Zero, negative, NaN or non-number masses and lengths in a file: one line, file and key."""
+    good = {"m1": "1", "m2": "1", "l1": "1", "l2": "1", "lc1": "0.5", "lc2": "0.5"}
+    good.update({"I1": "0.1", "I2": "0.1", key: value})
+    path = tmp_path / "bad.toml"
+    path.write_text("".join(f"{k} = {v}\n" for k, v in good.items()))
+    with pytest.raises(ValueError, match=rf"bad\.toml: model parameter '{key}' {pattern}") as info:
+        load_model(path)
+    assert "\n" not in str(info.value)
+
+
 def test_directories_are_not_model_files(tmp_path, monkeypatch):
     # A folder named like a preset in the working directory must not shadow the preset.
     monkeypatch.chdir(tmp_path)

@@ -222,3 +222,83 @@ def test_suite_errors(tmp_path):
         load_problem(tmp_path / "missing.toml")
     with pytest.raises(FileNotFoundError, match="no such problem file"):
         load_suite("missing_suite.toml")
+
+
+# ------------------------------------------------------------------- target already reached
+def test_already_reached_at_or_above_the_surface():
+    model = make_acrobot()
+    below = Problem(model, [math.pi, 0, 0, 0], beta=4.0)
+    assert not below.already_reached
+    below.require_unreached("solve")  # nothing to say
+    upright = Problem(model, [0, 0, 0, 0], beta=4.0, name="up")
+    assert upright.S(upright.z0) == pytest.approx(0.1) and upright.already_reached
+    with pytest.raises(ValueError, match=r"^solve: up: z0 is already at or above .*tf = 0") as info:
+        upright.require_unreached("solve")
+    assert "\n" not in str(info.value) and "tf_max" not in str(info.value)
+
+
+def test_already_reached_for_a_target_point():
+    from acrobot_ocp.reference import DoubleIntegrator
+
+    assert Problem(DoubleIntegrator(), np.zeros(2), beta=1.0).already_reached
+    away = Problem(DoubleIntegrator(), np.array([1.0, 0.0]), beta=1.0)
+    assert not away.already_reached
+    with pytest.raises(ValueError, match=r"on the target point"):
+        Problem(DoubleIntegrator(), np.zeros(2), beta=1.0).require_unreached()
+
+
+# ----------------------------------------------------------------- the default kick follows beta
+def test_small_beta_without_delta_is_valid(tmp_path):
+    model = make_acrobot()
+    p = Problem(model, [math.pi, 0, 0, 0], beta=0.005)
+    assert p.delta == 0.005  # the default 0.01 N m would exceed the bound |u| <= beta
+    assert p.replace(beta=0.002).delta == 0.002 and p.replace(beta=4.0).delta == 0.01
+    assert isinstance(p.to_dict()["delta"], float)
+    path = _write(tmp_path, GOOD.replace("beta = 4.0", "beta = 0.004"))
+    assert load_problem(path).delta == 0.004
+    assert Problem(model, [math.pi, 0, 0, 0], beta=4.0).delta == 0.01
+
+
+def test_a_delta_written_above_beta_is_still_an_error(tmp_path):
+    with pytest.raises(ValueError, match=r"delta must lie in \[0, beta\]"):
+        Problem(make_acrobot(), [math.pi, 0, 0, 0], beta=0.005, delta=0.01)
+    path = _write(tmp_path, GOOD.replace("beta = 4.0", "beta = 0.005") + "delta = 0.01\n")
+    with pytest.raises(ValueError, match=r"p\.toml: delta must lie in \[0, beta\]"):
+        load_problem(path)
+    explicit = Problem(make_acrobot(), [math.pi, 0, 0, 0], beta=4.0, delta=0.01)
+    with pytest.raises(ValueError, match=r"delta must lie"):
+        explicit.replace(beta=0.005)  # a delta that was written stays written
+
+
+# ------------------------------------------------------------- non-finite and non-physical input
+@pytest.mark.parametrize("entry", ["nan", "inf", "-inf", '"1e999"'])
+@pytest.mark.parametrize("index", [0, 3])
+def test_non_finite_z0_entry_is_named(tmp_path, entry, index):
+    z0 = ['"pi"', "0.0", "0.5", "0.5"]
+    z0[index] = entry
+    path = _write(tmp_path, GOOD.replace('["pi", 0.0, 0.5, 0.5]', f"[{', '.join(z0)}]"))
+    with pytest.raises(ValueError, match=rf"p\.toml: z0\[{index}\] must be a finite number"):
+        load_problem(path)
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "pattern"),
+    [
+        ("m1", "-1.0", "'m1' must be positive"),
+        ("m2", "0.0", "'m2' must be positive"),
+        ("l1", "0.0", "'l1' must be positive"),
+        ("l2", "-2.0", "'l2' must be positive"),
+        ("m2", "nan", "'m2' must be finite"),
+        ("l1", "nan", "'l1' must be finite"),
+        ("lc2", "nan", "'lc2' must be finite"),
+        ("I1", "-inf", "'I1' must be finite"),
+    ],
+)
+def test_bad_model_file_of_a_problem_names_both_files_and_the_key(tmp_path, key, value, pattern):
+    lines = (data_dir("models") / "spong1995.toml").read_text().splitlines()
+    text = "\n".join(f"{key} = {value}" if line.startswith(f"{key} ") else line for line in lines)
+    _write(tmp_path, text + "\n", "bad_model.toml")
+    path = _write(tmp_path, GOOD.replace('"banavar_mahindrakar"', '"bad_model.toml"'))
+    with pytest.raises(ValueError, match=rf"p\.toml: .*bad_model\.toml: .*{pattern}") as info:
+        load_problem(path)
+    assert "\n" not in str(info.value)
