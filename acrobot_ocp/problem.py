@@ -32,6 +32,7 @@ from .options import (
 from .params import DEFAULT_MODEL, data_dir, read_toml
 
 __all__ = [
+    "DEFAULT_DELTA",
     "PROBLEM_KEYS",
     "SETTINGS_KEYS",
     "Problem",
@@ -311,7 +312,7 @@ def _problem_from_table(
         z0 = [parse_number(v, what=f"z0[{i}]") for i, v in enumerate(z0_raw)]
         for i, v in enumerate(z0):
             if not math.isfinite(v):
-                raise ValueError(f"z0[{i}] must be a finite number, got {z0_raw[i]!r}")
+                raise ValueError(f"z0[{i}] is non-finite (NaN or inf), got {z0_raw[i]!r}")
         return Problem(
             model=make_acrobot(model_ref),
             z0=np.array(z0),

@@ -153,7 +153,10 @@ def test_inline_suite_with_defaults_and_relative_model(tmp_path):
         (GOOD.replace('z0 = ["pi", 0.0, 0.5, 0.5]\n', ""), r"missing required key 'z0'"),
         (GOOD.replace('["pi", 0.0, 0.5, 0.5]', '"pi"'), r"'z0' must be a list of 4 numbers"),
         (GOOD.replace('["pi", 0.0, 0.5, 0.5]', '["pi", 0.0, 0.5]'), r"z0 must have shape \(4,\)"),
-        (GOOD.replace("0.5, 0.5]", '0.5, "1e999"]'), r"z0\[3\] must be a finite number"),
+        (
+            GOOD.replace("0.5, 0.5]", '0.5, "1e999"]'),
+            r"z0\[3\] is non-finite \(NaN or inf\), got '1e999'",
+        ),
         (GOOD + "delta = 5.0\n", r"delta must lie in \[0, beta\]"),
         (GOOD.replace("banavar_mahindrakar", "nope"), r"unknown model preset 'nope'"),
         (GOOD.replace('"banavar_mahindrakar"', "3"), r"'model' must be a preset name"),
@@ -277,7 +280,7 @@ def test_non_finite_z0_entry_is_named(tmp_path, entry, index):
     z0 = ['"pi"', "0.0", "0.5", "0.5"]
     z0[index] = entry
     path = _write(tmp_path, GOOD.replace('["pi", 0.0, 0.5, 0.5]', f"[{', '.join(z0)}]"))
-    with pytest.raises(ValueError, match=rf"p\.toml: z0\[{index}\] must be a finite number"):
+    with pytest.raises(ValueError, match=rf"p\.toml: z0\[{index}\] is non-finite \(NaN or inf\)"):
         load_problem(path)
 
 
