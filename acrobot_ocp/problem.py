@@ -3,7 +3,9 @@
 A :class:`Problem` is immutable input to every method (``simulate(problem)``,
 ``solve_min_time(problem)``, ``verify(problem, ...)``). Problem files (``problems/*.toml``) and
 suite files are read by :func:`load_problem`, :func:`load_suite` and :func:`load_problems`;
-every key is checked and an error names the file and the key.
+every key is checked and an error names the file and the key. The values of the per-method
+settings tables are checked when a problem is built, from a file or in code, by the options
+classes of :mod:`acrobot_ocp.options`, which also document each key.
 """
 
 from __future__ import annotations
