@@ -25,7 +25,7 @@ _CACHES: list[_BoundedCache] = []
 
 def _key_of(value: object) -> Hashable:
     key = getattr(value, "cache_key", None)
-    return value if key is None else (type(value).__qualname__, key)  # type: ignore[return-value]
+    return value if key is None else (type(value).__qualname__, key)
 
 
 class _BoundedCache:
@@ -74,7 +74,7 @@ def model_cache(maxsize: int) -> Callable[[Callable[P, R]], Callable[P, R]]:
                 if key in store.entries:
                     store.hits += 1
                     store.entries.move_to_end(key)
-                    return store.entries[key]  # type: ignore[no-any-return]
+                    return store.entries[key]
                 store.misses += 1
             value = fn(*args, **kwargs)
             with store.lock:

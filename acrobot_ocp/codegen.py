@@ -79,7 +79,7 @@ def _sources(model: SymbolicModel) -> dict[str, tuple[sp.Matrix, bool]]:
 
 
 @model_cache(maxsize=64)
-def _lambdified(name: str, module: str) -> tuple[Callable[..., list], tuple[int, int]]:
+def _lambdified(name: str, module: str) -> tuple[Callable[..., list], tuple[int, ...]]:
     """Lambdify one model function, with the constants as trailing arguments (cached)."""
     model = derive()
     expr, with_lam = _sources(model)[name]
@@ -90,7 +90,7 @@ def _lambdified(name: str, module: str) -> tuple[Callable[..., list], tuple[int,
     else:
         fn = sp.lambdify(args, flat, modules=module, cse=True)
     # Column vectors come out as 1-D arrays, matrices as 2-D.
-    shape = (expr.shape[0],) if expr.shape[1] == 1 else expr.shape
+    shape: tuple[int, ...] = (expr.shape[0],) if expr.shape[1] == 1 else tuple(expr.shape)
     return fn, shape
 
 
@@ -216,7 +216,15 @@ def compile_functions(
     # Everything that changes the library: the code (serialised functions, with the numeric
     # parameters), the generator, the compiler and its flags, the machine.
     digest = hashlib.sha256(
-        "|".join((ca.__version__, optimization, cc, platform.machine(), sys.platform)).encode()
+        "|".join(
+            (
+                str(getattr(ca, "__version__", "")),
+                optimization,
+                cc,
+                platform.machine(),
+                sys.platform,
+            )
+        ).encode()
     )
     for name in sorted(functions):
         digest.update(name.encode())

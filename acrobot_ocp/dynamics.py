@@ -28,10 +28,22 @@ __all__ = ["Acrobot", "ControlAffineModel", "as_state", "make_acrobot"]
 class ControlAffineModel(Protocol):
     """What the direct and indirect solvers need of a model ``zdot = f(z) + b u``."""
 
-    name: str
-    nx: int
-    b: np.ndarray
-    casadi: dict[str, ca.Function]
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def nx(self) -> int: ...
+
+    @property
+    def b(self) -> np.ndarray: ...
+
+    @property
+    def casadi(self) -> dict[str, ca.Function]: ...
+
+    @property
+    def cache_key(self) -> object:
+        """Equal keys mean interchangeable models (see :mod:`acrobot_ocp.caching`)."""
+        ...
 
     def f(self, z: np.ndarray, u: float | np.ndarray = 0.0) -> np.ndarray: ...
 
