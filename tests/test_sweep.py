@@ -283,6 +283,105 @@ def test_failing_point_is_data(tmp_path):
     assert all(r["status"] == "ok" for i, r in enumerate(res.records) if i != 5)
 
 
+FLAKY_INDEX: list[int | None] = [5]
+
+
+def flaky_point(point):
+    """Raises on the point ``FLAKY_INDEX[0]`` (a failure that a retry may not see again)."""
+    if point["index"] == FLAKY_INDEX[0]:
+        raise RuntimeError("transient failure")
+    return energy_point(point)
+
+
+def test_error_rows_are_retried_on_request(tmp_path):
+    out = tmp_path / "out"
+    FLAKY_INDEX[0] = 5
+    try:
+        first = run_sweep(spec16(), out, point_fn=flaky_point, progress=False)
+        assert first.status == "complete" and first.n_errors == 1
+        assert first.to_dict()["n_errors"] == 1
+        # By default an error row counts as done: nothing runs, the error is still reported.
+        again = run_sweep(spec16(), out, point_fn=flaky_point, progress=False)
+        assert again.n_computed == 0 and again.n_errors == 1 and again.n_retried == 0
+        FLAKY_INDEX[0] = None
+        CALLS.clear()
+        retried = run_sweep(
+            spec16(), out, point_fn=counting_point, progress=False, retry_errors=True
+        )
+    finally:
+        FLAKY_INDEX[0] = 5
+    assert CALLS == [5]
+    assert retried.n_computed == 1 and retried.n_retried == 1 and retried.n_errors == 0
+    assert "1 error row(s) retried" in retried.message and "raised an error" not in retried.message
+    clean = run_sweep(spec16(), tmp_path / "clean", point_fn=energy_point, progress=False)
+    assert retried.records == clean.records
+    rows = _rows(out / "results.csv")
+    assert len(rows) == 17 and len({r[0] for r in rows[1:]}) == 16
+    # Nothing left to retry: a second retry computes nothing.
+    CALLS.clear()
+    final = run_sweep(spec16(), out, point_fn=counting_point, progress=False, retry_errors=True)
+    assert CALLS == [] and final.n_retried == 0 and final.records == clean.records
+
+
+def test_spec_without_grid_or_random_is_an_error(tmp_path):
+    table = spec16()
+    del table["grid"]
+    with pytest.raises(ValueError, match=r"^<dict>: no \[grid\] or \[random\] table"):
+        sweep_spec_from_dict(table)
+    path = tmp_path / "one.toml"
+    path.write_text('z0 = ["pi", 0, 0, 0]\nbeta = [3.0, 4.0]\n')
+    with pytest.raises(ValueError, match=r"one.toml: no \[grid\] or \[random\]") as err:
+        load_sweep_spec(path)
+    assert str(path) in str(err.value) and "\n" not in str(err.value)
+
+
+def test_shipped_spec_found_by_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # outside the checkout: only the shipped specs can answer
+    for name in ("gap_map_small.toml", "sweeps/hanging_feedback.toml"):
+        spec = load_sweep_spec(name)
+        assert spec.name == Path(name).stem and Path(spec.source).is_absolute()
+    with pytest.raises(FileNotFoundError, match=r"no_such_sweep\.toml: no such sweep spec"):
+        load_sweep_spec("no_such_sweep.toml")
+    with pytest.raises(FileNotFoundError):
+        load_sweep_spec("elsewhere/gap_map_small.toml")  # a folder of its own is not shipped
+
+
+def test_backend_registry():
+    from acrobot_ocp.sweep import BACKENDS, REGISTRY, make_backend
+
+    assert BACKENDS == ("serial", "processes", "dask")
+    for name in BACKENDS:
+        assert make_backend(name, workers=2).name == name == REGISTRY[name].name
+    with pytest.raises(ValueError, match="backend must be one of"):
+        make_backend("threads")
+    with pytest.raises(ValueError, match="workers must be a positive integer"):
+        make_backend("processes", workers=0)
+    with pytest.raises(ValueError, match="needs backend 'dask'"):
+        make_backend("processes", scheduler="tcp://127.0.0.1:8786")
+
+
+def test_unreachable_dask_scheduler_fails_fast_in_one_line(tmp_path):
+    pytest.importorskip("dask.distributed")
+    CALLS.clear()
+    start = time.monotonic()
+    unreachable = r"dask scheduler tcp://127.0.0.1:9 is unreachable"
+    with pytest.raises(ConnectionError, match=unreachable) as first:
+        run_sweep(
+            spec16(),
+            tmp_path / "a",
+            backend="dask",
+            scheduler="tcp://127.0.0.1:9",
+            point_fn=counting_point,
+            progress=False,
+        )
+    # A few seconds (the connect timeout), not Dask's default 30 s, and one line.
+    assert time.monotonic() - start < 20.0 and CALLS == []
+    assert "\n" not in str(first.value)
+    with pytest.raises(ValueError, match=r"dask scheduler 'nowhere': .*port") as err:
+        run_sweep(spec16(), tmp_path / "b", backend="dask", scheduler="nowhere", progress=False)
+    assert "\n" not in str(err.value)
+
+
 def test_kill_subprocess_then_resume(tmp_path):
     """A real SIGKILL of ``acrobot-ocp sweep`` midway; the restart computes only the rest."""
     spec_path = tmp_path / "s16.toml"
@@ -369,7 +468,8 @@ def test_result_object_round_trip_and_plots(tmp_path):
 def test_cli_sweep_runs_and_resumes(tmp_path, capsys):
     spec_path = tmp_path / "small.toml"
     spec_path.write_text(
-        'name = "small"\nz0 = ["pi", 0.0, 0.0, 0.5]\nbeta = [3.0, 5.0]\nevaluate = "feedback"\n'
+        'name = "small"\nz0 = ["pi", 0.0, 0.0, 0.5]\nbeta = 4.0\nevaluate = "feedback"\n'
+        "[grid]\nbeta = [3.0, 5.0]\n"
     )
     out = tmp_path / "out"
     assert cli.main(["sweep", str(spec_path), "--out", str(out), "--no-progress"]) == 0
