@@ -60,8 +60,8 @@ def test_own_optimum_round_trip_verifies_exactly(solved, form, tmp_path):
     np.testing.assert_array_equal(control.t[1:-1], optimum.switch_times)
     assert control.tf_claimed == optimum.tf
     v = verify_control(problem, control, optimum=optimum)
-    # Measured: |t_reach - tf| = 1.2e-11 s (case 3) and 3.5e-12 s (case 2); |miss| = 2.0e-10
-    # and 1.7e-10 J.
+    # The exact arcs arrive at tf to about 1e-11 s and sit on the surface to about 2e-10 J;
+    # the bounds leave a margin for other machines.
     assert v.status == "verified", v.message
     assert v.reached
     assert abs(v.t_reach - optimum.tf) <= 1e-9
@@ -82,9 +82,8 @@ def test_own_direct_round_trip_misses_by_its_discretisation_error(solved, suffix
     np.testing.assert_array_equal(control.t, direct.t_nodes)
     np.testing.assert_array_equal(control.u[:-1], direct.u)
     v = verify_control(problem, control, optimum=optimum)
-    # Measured: miss = +2.1e-4 J (case 3), +1.50e-2 J (case 2), +8.0e-3 J (case 1, not run
-    # here): RK4 on the grid under-predicts the energy gain, so the exact trajectory crosses the
-    # surface a little before the claimed tf (12.6 us for case 3, 0.32 ms for case 2).
+    # RK4 on the grid under-predicts the energy gain (by 1e-4 to 1e-2 J on these cases), so
+    # the exact trajectory crosses the surface a little before the claimed tf (under 1 ms).
     assert 1e-4 < v.miss_abs < 0.1
     assert v.miss > 0.0
     assert v.status == "verified", v.message
@@ -105,7 +104,7 @@ def test_bound_violation_is_flagged(case3):
     assert v.bound_violation == pytest.approx(0.1 * problem.beta, abs=1e-12)
     assert v.u_max == pytest.approx(1.1 * problem.beta, abs=1e-12)
     assert math.isnan(v.tf_verified)
-    # More torque pumps faster: it arrives early (measured 2.0754 s) and overshoots (7.8 J).
+    # More torque pumps faster: it arrives well before the optimum and overshoots the surface.
     assert v.reached and v.t_reach < optimum.tf - 0.1
     assert "violates the torque bound by 0.4 N m" in v.message
 
@@ -130,7 +129,7 @@ def test_control_stopped_early_is_not_reached(case3, kind, tmp_path):
     assert v.status == "infeasible"
     assert not v.reached
     assert math.isnan(v.t_reach) and math.isnan(v.tf_verified) and math.isnan(v.gap_percent)
-    # Measured: S(z(tf - 0.2)) = -3.45 J below the surface (case 3).
+    # 0.2 s before its end the control is still some joules below the surface.
     assert -5.0 < v.miss < -1.0
     assert v.miss_abs == -v.miss
     assert "does not reach the target" in v.message
@@ -149,8 +148,7 @@ def test_foh_control_through_the_optimal_nodes(case3):
     v = verify_control(problem, foh, optimum=optimum)
     assert v.pmp is None and "first-order-hold" in v.pmp_note
     assert v.bound_violation == 0.0
-    # The ramp over the switch's interval loses a little pumping: it misses, by little
-    # (measured S(z(tf)) = -4.2e-3 J).
+    # The ramp over the switch's interval loses a little pumping: it misses, by a few mJ.
     assert v.status == "infeasible"
     assert -0.1 < v.miss < 0.0
     assert foh.value(optimum.tf) == pytest.approx(optimum.arc_controls[-1])
