@@ -360,7 +360,7 @@ def test_backend_registry():
         make_backend("processes", scheduler="tcp://127.0.0.1:8786")
 
 
-def test_unreachable_dask_scheduler_fails_fast_in_one_line(tmp_path):
+def test_unreachable_dask_scheduler_fails_fast_in_one_line(tmp_path, capsys):
     pytest.importorskip("dask.distributed")
     CALLS.clear()
     start = time.monotonic()
@@ -376,10 +376,17 @@ def test_unreachable_dask_scheduler_fails_fast_in_one_line(tmp_path):
         )
     # A few seconds (the connect timeout), not Dask's default 30 s, and one line.
     assert time.monotonic() - start < 20.0 and CALLS == []
-    assert "\n" not in str(first.value)
+    assert "\n" not in str(first.value) and isinstance(first.value, ValueError)
     with pytest.raises(ValueError, match=r"dask scheduler 'nowhere': .*port") as err:
         run_sweep(spec16(), tmp_path / "b", backend="dask", scheduler="nowhere", progress=False)
     assert "\n" not in str(err.value)
+    # The command line reports it like any bad input: status 2, one line.
+    spec_path = tmp_path / "s.toml"
+    spec_path.write_text('z0 = ["pi", 0, 0, 0.5]\nbeta = 4.0\n[grid]\nz1 = [3.0, 3.2]\n')
+    argv = ["sweep", str(spec_path), "--backend", "dask", "--scheduler", "tcp://127.0.0.1:9"]
+    assert cli.main([*argv, "--out", str(tmp_path / "c"), "--no-progress"]) == 2
+    err_text = capsys.readouterr().err.strip()
+    assert len(err_text.splitlines()) == 1 and "is unreachable" in err_text
 
 
 def test_kill_subprocess_then_resume(tmp_path):

@@ -22,7 +22,7 @@ The rooms, in the order of a run:
 
 from __future__ import annotations
 
-from .backends import BACKENDS, REGISTRY, Backend, make_backend
+from .backends import BACKENDS, REGISTRY, Backend, SchedulerUnreachableError, make_backend
 from .points import (
     COMPARE_COLUMNS,
     FEEDBACK_COLUMNS,
@@ -44,6 +44,7 @@ __all__ = [
     "POINT_FUNCTIONS",
     "REGISTRY",
     "Backend",
+    "SchedulerUnreachableError",
     "SweepResult",
     "SweepSpec",
     "evaluate_point",

@@ -28,12 +28,21 @@ __all__ = [
     "DaskBackend",
     "PointStream",
     "ProcessBackend",
+    "SchedulerUnreachableError",
     "SerialBackend",
     "make_backend",
 ]
 
 #: A finished point: its id and its record.
 Outcome = tuple[str, dict[str, Any]]
+
+
+class SchedulerUnreachableError(ConnectionError, ValueError):
+    """No Dask scheduler answers at the address given, within the connect timeout.
+
+    A :class:`ConnectionError`, and a :class:`ValueError` of the address: a caller that
+    reports bad input in one line (the command line) reports this one too.
+    """
 
 
 class PointStream(Protocol):
@@ -211,7 +220,8 @@ class DaskBackend:
     Attributes
     ----------
     connect_timeout : float
-        Seconds to wait for the scheduler before giving up with a :class:`ConnectionError`.
+        Seconds to wait for the scheduler before giving up with a
+        :class:`SchedulerUnreachableError`.
     """
 
     name: ClassVar[str] = "dask"
@@ -253,15 +263,15 @@ class DaskBackend:
         ------
         ValueError
             The address is malformed (no port, an unknown scheme).
-        ConnectionError
-            No scheduler answered within :attr:`connect_timeout`.
+        SchedulerUnreachableError
+            No scheduler answered within :attr:`connect_timeout` (a ``ConnectionError``).
         """
         try:
             return client_type(address, timeout=self.connect_timeout)
         except ValueError as exc:
             raise ValueError(f"dask scheduler {address!r}: {_one_line(exc)}") from None
         except Exception as exc:  # OSError on a timeout; other errors from a non-Dask peer
-            raise ConnectionError(
+            raise SchedulerUnreachableError(
                 f"dask scheduler {address} is unreachable: {_one_line(exc)}"
             ) from None
 

@@ -169,8 +169,9 @@ def run_sweep(
         Invalid spec, backend or worker count, or a results file in ``out`` that belongs to
         another sweep (other columns or point ids); raised before any point is evaluated.
         A malformed Dask scheduler address.
-    ConnectionError
-        No Dask scheduler answers at ``scheduler`` (within a few seconds).
+    SchedulerUnreachableError
+        No Dask scheduler answers at ``scheduler`` within a few seconds; a
+        ``ConnectionError`` and a ``ValueError``, with a one-line message.
     ImportError
         ``dask`` without ``dask.distributed`` installed.
 
