@@ -7,17 +7,15 @@ points; :func:`run_sweep` evaluates them with a back end (:mod:`~acrobot_ocp.swe
 interrupted sweep resumes where it stopped: on restart the points already in the table are
 skipped. What crosses process boundaries is plain data (:mod:`~acrobot_ocp.sweep.points`).
 
-The rooms, in the order of a run:
+The modules, in the order of a run:
 
-| module | holds |
-| --- | --- |
-| ``spec`` | :class:`SweepSpec`, :func:`load_sweep_spec`, :func:`sweep_spec_from_dict` |
-| ``ranges`` | numbers, grid axes and random ranges of a spec, checked |
-| ``points`` | a point as plain data, the point functions and their columns |
-| ``backends`` | the registry of back ends (strategy objects) |
-| ``table`` | the resumable results file |
-| ``result`` | :class:`SweepResult`, :func:`load_results` |
-| ``run`` | :func:`run_sweep`, the engine's stages |
+- ``spec``: :class:`SweepSpec`, :func:`load_sweep_spec`, :func:`sweep_spec_from_dict`;
+- ``ranges``: the numbers, grid axes and random ranges of a spec, checked;
+- ``points``: a point as plain data, the point functions and their columns;
+- ``backends``: the registry of back ends (strategy objects);
+- ``table``: the resumable results file;
+- ``result``: :class:`SweepResult`, :func:`load_results`;
+- ``run``: :func:`run_sweep`, the engine's stages.
 """
 
 from __future__ import annotations
