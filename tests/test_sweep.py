@@ -573,8 +573,9 @@ def test_compare_sweep_same_numbers_serial_and_processes(tmp_path):
     table = {
         "name": "cmp2",
         "z0": ["pi", "pi", 1.0, 1.0],
-        "beta": [4.0, 5.0],
+        "beta": 4.0,
         "evaluate": "compare",
+        "grid": {"beta": [4.0, 5.0]},
     }
     serial = run_sweep(table, tmp_path / "serial", progress=False)
     procs = run_sweep(table, tmp_path / "processes", backend="processes", workers=2, progress=False)

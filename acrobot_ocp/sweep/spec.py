@@ -146,7 +146,7 @@ def _check_keys(table: Mapping[str, Any], origin: str) -> None:
     if "grid" not in table and "random" not in table:
         raise ValueError(
             f"{origin}: no [grid] or [random] table: a sweep needs one to say what varies "
-            f"(any of {', '.join(AXES)})"
+            f"(any of {', '.join(AXES)}; a list of beta alone goes in [grid])"
         )
 
 
