@@ -80,7 +80,7 @@ def _throughput_rows(work: dict[str, dict], repeat: dict[str, int], workers: int
     """One row per (per-point work, backend); serial is each work's baseline.
 
     Dask runs last: its client leaves threads in this process, after which a process pool
-    can no longer fork (see ``acrobot_ocp.sweep._process_context``) and would be measured
+    can no longer fork (see ``acrobot_ocp.sweep.backends._process_context``) and would be measured
     with spawned workers that rebuild the model, unlike a fresh ``acrobot-ocp sweep``.
     """
     backends = ["serial", "processes"]
