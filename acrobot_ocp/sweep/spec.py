@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from ..options import OPTIONS
 from ..params import data_dir, load_model, read_toml
 from ..problem import SETTINGS_KEYS
 from .points import AXES, COMPONENTS, POINT_FUNCTIONS, point_problem
@@ -179,19 +180,15 @@ def _base_state(table: Mapping[str, Any], origin: str) -> tuple[tuple[float, ...
 
 
 def _settings(table: Mapping[str, Any], origin: str) -> dict[str, dict[str, Any]]:
-    """The per-method tables, with their keys checked against :data:`SETTINGS_KEYS`."""
+    """The per-method tables, each checked by its options class (keys, types, ranges)."""
     settings: dict[str, dict[str, Any]] = {}
-    for section, allowed in SETTINGS_KEYS.items():
+    for section, options in OPTIONS.items():
         if section not in table:
             continue
         sub = table[section]
         if not isinstance(sub, Mapping):
             raise ValueError(f"{origin}: [{section}] must be a table")
-        bad = sorted(set(sub) - allowed)
-        if bad:
-            raise ValueError(
-                f"{origin}: unknown key(s) {bad} in [{section}]; allowed: {sorted(allowed)}"
-            )
+        options.from_table(sub, source=origin)
         settings[section] = dict(sub)
     return settings
 
