@@ -1,0 +1,275 @@
+"""The direct minimum-time solve: options, warm start, the strategy chain, the result."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..problem import Problem
+from .attempt import Attempt, Session, ipopt_options
+from .result import OCPResult
+from .strategies import DEFAULT_CHAIN, STRATEGIES
+from .transcription import CVODES, RK4, Method, terminal_in_eps
+from .warmstart import Guess, feedback_guess
+
+__all__ = ["solve_min_time"]
+
+#: IPOPT options used unless a problem's ``[direct]`` table or the call overrides them.
+_DEFAULT_TOL = 1e-10
+_DEFAULT_MAX_ITER = 200
+#: Tolerance of the acceptance test on the unscaled constraints (continuity defects and the
+#: terminal constraint), independent of IPOPT's own scaled convergence test.
+_FEAS_TOL = 1e-9
+#: Wall-time cap of one IPOPT call, s: a bad problem ends with a status, never a hang.
+_MAX_WALL = 60.0
+
+
+@dataclass(frozen=True)
+class _Options:
+    """The settings of one solve, call arguments over the ``[direct]`` table."""
+
+    N: int
+    method: Method
+    tol: float
+    max_iter: int
+    fallback: bool
+    tf_max: float | None
+
+
+def _options(
+    problem: Problem,
+    N: int | None,
+    method: Method | None,
+    tf_max: float | None,
+    tol: float | None,
+    max_iter: int | None,
+    fallback: bool | None,
+) -> _Options:
+    """Resolve the call's arguments against the problem's ``[direct]`` table."""
+    settings = problem.section("direct")
+    N = int(N if N is not None else settings.get("N", 100))
+    if N < 2:
+        raise ValueError(f"N must be an integer >= 2, got {N}")
+    if method is None:
+        integrator = str(settings.get("integrator", "rk4")).lower()
+        if integrator == "rk4":
+            method = RK4(substeps=int(settings.get("substeps", 4)))
+        elif integrator == "cvodes":
+            method = CVODES()
+        else:
+            raise ValueError(f"[direct] integrator must be 'rk4' or 'cvodes', got {integrator!r}")
+    if not isinstance(method, (RK4, CVODES)):
+        raise ValueError(f"method must be RK4(...) or CVODES(...), got {method!r}")
+    tol = float(tol if tol is not None else settings.get("tol", _DEFAULT_TOL))
+    max_iter = int(
+        max_iter if max_iter is not None else settings.get("max_iter", _DEFAULT_MAX_ITER)
+    )
+    fallback = bool(fallback if fallback is not None else settings.get("fallback", True))
+    if tf_max is None and "tf_max" in settings:
+        tf_max = float(settings["tf_max"])
+    return _Options(N, method, tol, max_iter, fallback, tf_max)
+
+
+def _warm_start(problem: Problem, guess: Any, tf_max: float | None) -> tuple[Any, float]:
+    """The warm-start source (the feedback trajectory by default) and the bound ``tf_max``.
+
+    A feedback trajectory proves its own final time feasible, so it is the default bound; a
+    direct solution passes on its own bound.
+    """
+    if guess is None and problem.section("direct").get("warm_start", "feedback") == "feedback":
+        guess = feedback_guess(problem)
+    if guess is not None and not isinstance(guess, (Guess, OCPResult)):
+        if getattr(guess, "success", True) is False:
+            raise ValueError("guess trajectory did not reach the terminal surface (success=False)")
+        if tf_max is None:
+            tf_max = float(guess.tf)
+    elif isinstance(guess, OCPResult) and tf_max is None:
+        tf_max = float(guess.stats.get("tf_max", guess.tf))
+    if tf_max is None:
+        raise ValueError("tf_max is required when no feedback trajectory is given as guess")
+    if not (math.isfinite(tf_max) and tf_max > 0.0):
+        raise ValueError(f"tf_max must be a positive finite time, got {tf_max!r}")
+    return guess, tf_max
+
+
+def _run_chain(
+    session: Session, strategies: tuple[str, ...] | None, fallback: bool
+) -> Attempt | None:
+    """Try the strategies in turn (only the first without ``fallback``) until one succeeds."""
+    order = tuple(strategies) if strategies is not None else DEFAULT_CHAIN
+    unknown = [k for k in order if k not in STRATEGIES]
+    if unknown:
+        raise ValueError(f"unknown strategies {unknown}; choose from {sorted(STRATEGIES)}")
+    if not fallback:
+        order = order[:1]
+    for name in order:
+        accepted = STRATEGIES[name](session)
+        if accepted is not None:
+            return accepted
+    return None
+
+
+def _outcome(session: Session, accepted: Attempt | None) -> tuple[Attempt, bool, str, str]:
+    """The attempt reported, whether it succeeded, the strategy named, and the message.
+
+    When nothing converged it is the attempt with the smallest violation (feasible ones
+    first, then the fastest) on the problem's grid, flagged as a failure.
+    """
+    attempts, tf_max = session.attempts, session.tf_max
+    if accepted is not None:
+        chosen, strategy = accepted, accepted.strategy
+        message = (
+            f"{strategy}: tf = {chosen.tf:.10g} s (tf_max {tf_max:.10g}), max defect "
+            f"{chosen.max_defect:.2e}, |g(z_N)| {chosen.terminal:.2e}"
+        )
+        if len(attempts) > 1:
+            message += "; earlier attempts: " + ", ".join(
+                f"{a.strategy}/N={a.N}: {a.status}" for a in attempts if a is not chosen
+            )
+        return chosen, True, strategy, message
+    at_N = [a for a in attempts if a.N == session.N] or attempts
+    chosen = min(at_N, key=lambda a: (not a.feasible, max(a.max_defect, a.terminal), a.tf))
+    tried = ", ".join(f"{a.strategy}/N={a.N}: {a.status}" for a in attempts)
+    message = (
+        f"IPOPT did not converge ({tried}); "
+        f"returning the least-violating iterate: tf = {chosen.tf:.6g} s, max defect "
+        f"{chosen.max_defect:.2e}, |g(z_N)| {chosen.terminal:.2e}"
+    )
+    if any(a.status == "Infeasible_Problem_Detected" for a in attempts):
+        message += (
+            f"; IPOPT reports the problem locally infeasible: the terminal set may be "
+            f"unreachable within tf_max = {tf_max:.6g} s with |u| <= {session.problem.beta:g}"
+        )
+    return chosen, False, "best-iterate", message
+
+
+def _result(session: Session, accepted: Attempt | None, total: float) -> OCPResult:
+    """The :class:`OCPResult` of a finished session."""
+    chosen, success, strategy, message = _outcome(session, accepted)
+    N = session.N
+    return OCPResult(
+        problem=session.problem,
+        N=N,
+        t_nodes=np.linspace(0.0, chosen.tf, N + 1),
+        z_nodes=chosen.z,
+        u=chosen.u,
+        tf=chosen.tf,
+        lam_nodes=chosen.lam,
+        nu=chosen.nu,
+        mu_u=chosen.mu_u,
+        status=chosen.status,
+        success=success,
+        message=message,
+        iterations=sum(a.iterations for a in session.attempts),
+        solve_time=total,
+        stats={
+            "tf_max": session.tf_max,
+            "tf_guess": session.g_N.tf,
+            "max_defect": chosen.max_defect,
+            "terminal_residual": chosen.terminal,
+            "build_time": session.build_time,
+            "method": repr(session.method),
+            "attempts": [a.summary() for a in session.attempts],
+        },
+        strategy=strategy,
+    )
+
+
+def solve_min_time(
+    problem: Problem,
+    guess: Any = None,
+    *,
+    N: int | None = None,
+    method: Method | None = None,
+    tf_max: float | None = None,
+    tol: float | None = None,
+    max_iter: int | None = None,
+    fallback: bool | None = None,
+    strategies: tuple[str, ...] | None = None,
+    feas_tol: float = _FEAS_TOL,
+) -> OCPResult:
+    """Minimum-time transfer to the terminal set by direct multiple shooting and IPOPT.
+
+    Parameters
+    ----------
+    problem : Problem
+        Model, ``z0``, ``beta``, ``eps``; its ``[direct]`` table may set ``N``, ``substeps``,
+        ``integrator`` (``"rk4"``/``"cvodes"``), ``tf_max``, ``tol``, ``max_iter``,
+        ``fallback``. Explicit arguments win over the table.
+    guess : Trajectory, OCPResult or None
+        Warm start. A feedback ``Trajectory`` (``t``, ``z``, ``u``, ``tf``, optionally ``arcs``
+        and ``sample``) is sampled at the scaled nodes and gives the default ``tf_max`` (its
+        final time, which it proves feasible); an optimal solution's ``trajectory``
+        (:class:`~acrobot_ocp.optimal.OptimalTrajectory`) serves too, with an explicit
+        ``tf_max`` (the grid's optimum lies above the exact one). ``None``: the feedback law
+        is simulated for an :class:`~acrobot_ocp.dynamics.Acrobot`; other models get a
+        constant guess and need ``tf_max``.
+    N : int
+        Number of control intervals (default 100).
+    method : RK4 or CVODES
+        Integrator over one interval (default ``RK4(substeps=4)``).
+    tf_max : float
+        Upper bound on ``tf``, s.
+    tol : float
+        IPOPT tolerance (``tol`` and ``constr_viol_tol``), default 1e-10.
+    max_iter : int
+        IPOPT iteration cap per attempt (default 200).
+    fallback : bool
+        Run the strategies after the first when it fails (default True).
+    strategies : tuple of str
+        Order of the strategies (default: all four, in the order of the Notes).
+    feas_tol : float
+        Acceptance tolerance on the unscaled continuity defects and ``|g(z_N)|``.
+
+    Returns
+    -------
+    OCPResult
+        ``success`` is False with a message when nothing converged; the point returned is
+        then the attempt with the smallest constraint violation.
+
+    Raises
+    ------
+    ValueError
+        Invalid ``N``, ``tf_max``, or a guess without a positive final time.
+
+    Notes
+    -----
+    With ``tau = t / tf`` in ``[0, 1]`` and ``h = tf / N``, the NLP is
+
+    .. math::
+
+        \\min_{tf, z_k, u_k} tf \\quad\\text{s.t.}\\quad z_0 = z0,\\;
+        F_h(z_k, u_k) - z_{k+1} = 0,\\; g(z_N) = 0,\\; |u_k| \\le \\beta,\\;
+        0 < tf \\le tf_{max},
+
+    with ``F_h`` one RK4 (or CVODES) step of ``zdot = f(z) + b u``. Variables are scaled
+    (``tf = T_ref s``, ``z = D zs``, ``u = beta v``; ``T_ref`` the warm start's time, ``D`` its
+    largest state magnitudes). Strategies (:mod:`acrobot_ocp.ocp.strategies`), tried in turn
+    until one converges: ``"regularised-homotopy"`` (``tf / T_ref + rho mean(v^2)`` from
+    ``rho = 0.1``, or ``1``, ``10``, ``30``, ``3`` if IPOPT fails there, continued over
+    ``(30, 10, 1, 0.1, 1e-2, 1e-3)`` below it, a failed step halved in ``log rho`` at most
+    twice; then ``rho = 0`` with the switching structure held, freeing held intervals whose
+    bound multiplier has the wrong sign, and a polish of the full problem), ``"direct"``
+    (the plain problem), ``"tf-continuation"`` (a floor on ``tf`` lowered by 3 % per stage),
+    ``"grid-continuation"`` (``N/4 -> N/2 -> N``). Every stage keeps ``tf <= tf_max``, so no
+    strategy returns a slower answer than the warm start. Costates:
+    ``lam_{k+1} = T_ref lam_g[k] / D`` (the continuity multiplier of interval ``k`` is the
+    costate at its right node), ``lam_0 = -`` the multiplier of ``z_0 = z0``,
+    ``nu = T_ref lam_g[terminal]``.
+    """
+    opts = _options(problem, N, method, tf_max, tol, max_iter, fallback)
+    guess, tf_max_v = _warm_start(problem, guess, opts.tf_max)
+    eps_key = None if terminal_in_eps(problem.model) else problem.eps
+    start = time.perf_counter()
+    session = Session(
+        problem, opts.N, opts.method, tf_max_v, guess,
+        ipopt_options(opts.tol, opts.max_iter, _MAX_WALL),
+        ipopt_options(opts.tol, opts.max_iter, _MAX_WALL, warm=True),
+        eps_key, feas_tol,
+    )  # fmt: skip
+    accepted = _run_chain(session, strategies, opts.fallback)
+    return _result(session, accepted, time.perf_counter() - start)
