@@ -1,26 +1,26 @@
-"""The energy-based swing-up laws and the LQR balance controller.
+"""The energy-based swing-up laws.
 
 * :class:`ReducedEnergyLaw` — ``u = -beta * sign(Ehat(z) * chi(z))`` (Banavar & Mahindrakar);
 * :class:`GlobalEnergyLaw` — the same law, plus a small kick ``u = delta`` held for a fixed
   time when the state rests on the equilibrium set ``B = {(pi,0,0,0), (pi,pi,0,0), (0,pi,0,0)}``
-  (angles mod 2*pi), where ``Ehat * chi = 0`` identically and the reduced law gives ``u = 0``;
-* :class:`LQRBalance` — options of the balance controller designed on the linearisation at
-  the upright equilibrium, :func:`lqr_design` → :class:`LQRDesign` (gain, Riccati solution,
-  closed-loop eigenvalues, saturated control, catch test on the cost-to-go ``x^T P x``).
+  (angles mod 2*pi), where ``Ehat * chi = 0`` identically and the reduced law gives ``u = 0``.
 
 The laws here are pointwise formulas (used for plotting and by external callers); the
-event-exact hybrid simulation that applies them arc by arc is :func:`acrobot_ocp.simulate.simulate`.
+event-exact hybrid simulation that applies them arc by arc is
+:func:`acrobot_ocp.simulation.simulate`. The LQR balance controller lives in
+:mod:`acrobot_ocp.balance` (its names are re-exported here).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any, cast
 
 import casadi as ca
 import numpy as np
-import scipy.linalg
 
+from .balance import LQRBalance, LQRDesign, lqr_design, wrap_angles
 from .caching import model_cache
 from .dynamics import Acrobot, as_state
 
@@ -39,18 +39,6 @@ __all__ = [
 
 #: The equilibria of the set B as (z1, z2) angles; the momenta are zero there.
 B_ANGLES: tuple[tuple[float, float], ...] = ((math.pi, 0.0), (math.pi, math.pi), (0.0, math.pi))
-
-
-def wrap_angles(z: object) -> np.ndarray:
-    """The state with both angles wrapped to ``(-pi, pi]``; shape of ``z``.
-
-    Notes
-    -----
-    ``wrap(a) = pi - ((pi - a) mod 2 pi)``.
-    """
-    arr = np.array(as_state(z), dtype=float)
-    arr[..., :2] = np.pi - np.mod(np.pi - arr[..., :2], 2.0 * np.pi)
-    return arr
 
 
 def on_B(z: object, tol: float = 1e-6) -> bool | np.ndarray:
@@ -79,7 +67,7 @@ def on_B(z: object, tol: float = 1e-6) -> bool | np.ndarray:
         d2 = np.abs(np.pi - np.mod(np.pi - (arr[:, 1] - a2), 2.0 * np.pi))
         near |= (d1 <= tol) & (d2 <= tol)
     out = rest & near
-    return bool(out[0]) if np.ndim(z) == 1 else out
+    return bool(out[0]) if np.ndim(cast(Any, z)) == 1 else out
 
 
 def switching_function(model: Acrobot, z: object) -> float | np.ndarray:
@@ -168,173 +156,3 @@ class GlobalEnergyLaw:
 
 
 EnergyLaw = GlobalEnergyLaw | ReducedEnergyLaw
-
-
-def _weight_matrix(value: object, n: int, what: str) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if arr.ndim == 0:
-        arr = np.eye(n) * float(arr)
-    elif arr.ndim == 1:
-        if arr.shape != (n,):
-            raise ValueError(f"{what} diagonal must have {n} entries, got {arr.tolist()}")
-        arr = np.diag(arr)
-    if arr.shape != (n, n) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"{what} must be a finite {n}x{n} matrix, got shape {arr.shape}")
-    arr = 0.5 * (arr + arr.T)
-    return arr
-
-
-@dataclass(frozen=True)
-class LQRBalance:
-    """Options of the LQR balance phase.
-
-    Parameters
-    ----------
-    Q : float, sequence of 4 or 4x4 array
-        State weight (scalar: ``Q * I``; sequence: the diagonal); symmetric positive
-        semidefinite.
-    R : float
-        Control weight, positive.
-    catch_level : float
-        The LQR takes over when ``x^T P x < catch_level`` (``x`` the state with wrapped angles)
-        and its control is not saturated there, ``|K x| < beta``.
-    hold_time : float
-        How long the balance phase is simulated after the catch, s.
-
-    Notes
-    -----
-    The defaults were chosen on the paper's model with ``beta = 4``: the saturated LQR
-    (gains ``|K| ~ 600``) has a small region of attraction, and the coast on ``Ehat = -eps``
-    comes near upright only rarely. With ``Q = diag(10, 10, 1, 1)``, ``R = 1`` and level 10
-    the three Table I cases are caught (after long coasts) and balanced; larger levels (100)
-    catch earlier but lose the acrobot. The level is not a certificate: inside the ellipsoid
-    ``x^T P x < beta^2 / (K P^-1 K^T)`` (about 0.9 here) the linear loop never saturates.
-    """
-
-    Q: object = (10.0, 10.0, 1.0, 1.0)
-    R: float = 1.0
-    catch_level: float = 10.0
-    hold_time: float = 5.0
-
-    def __post_init__(self) -> None:
-        q = _weight_matrix(self.Q, 4, "Q")
-        if np.min(np.linalg.eigvalsh(q)) < 0.0:
-            raise ValueError(f"Q must be positive semidefinite, got {q.tolist()}")
-        if not (np.isscalar(self.R) and math.isfinite(float(self.R)) and float(self.R) > 0.0):
-            raise ValueError(f"R must be a positive finite number, got {self.R!r}")
-        if not (math.isfinite(self.catch_level) and self.catch_level > 0.0):
-            raise ValueError(f"catch_level must be positive and finite, got {self.catch_level!r}")
-        if not (math.isfinite(self.hold_time) and self.hold_time >= 0.0):
-            raise ValueError(f"hold_time must be >= 0 and finite, got {self.hold_time!r}")
-
-    def design(self, model: Acrobot) -> LQRDesign:
-        """The LQR designed for ``model`` with these weights."""
-        return lqr_design(model, self.Q, self.R, catch_level=self.catch_level)
-
-
-@dataclass(frozen=True, eq=False)
-class LQRDesign:
-    """LQR on the linearisation at upright: ``u = sat_beta(-K x)``.
-
-    Attributes
-    ----------
-    A : ndarray, shape (4, 4)
-        ``df/dz`` at ``z = 0``.
-    B : ndarray, shape (4, 1)
-        Input matrix ``b``.
-    Q, R : ndarray, shapes (4, 4) and (1, 1)
-        Weights.
-    P : ndarray, shape (4, 4)
-        Stabilising solution of ``A^T P + P A - P B R^-1 B^T P + Q = 0``.
-    K : ndarray, shape (4,)
-        Gain ``R^-1 B^T P``.
-    eigenvalues : ndarray, shape (4,)
-        Closed-loop eigenvalues of ``A - B K`` (all real parts negative).
-    catch_level : float
-        Catch region ``x^T P x < catch_level``.
-    """
-
-    A: np.ndarray
-    B: np.ndarray
-    Q: np.ndarray
-    R: np.ndarray
-    P: np.ndarray
-    K: np.ndarray
-    eigenvalues: np.ndarray
-    catch_level: float
-
-    def cost_to_go(self, z: object) -> float | np.ndarray:
-        """``x^T P x`` with ``x`` the state with wrapped angles (scalar or ``(n,)``)."""
-        x = wrap_angles(z)
-        out = np.einsum("...i,ij,...j->...", x, self.P, x)
-        return float(out) if np.ndim(out) == 0 else out
-
-    def control(self, z: object, beta: float) -> float | np.ndarray:
-        """``clip(-K x, -beta, beta)``, N m."""
-        out = np.clip(-(wrap_angles(z) @ self.K), -beta, beta)
-        return float(out) if np.ndim(out) == 0 else out
-
-    def inside(self, z: object, beta: float) -> bool | np.ndarray:
-        """Whether the state lies in the catch region: ``x^T P x < level`` and ``|K x| < beta``."""
-        unsat = np.abs(wrap_angles(z) @ self.K) < beta
-        out = (self.cost_to_go(z) < self.catch_level) & unsat
-        return bool(out) if np.ndim(out) == 0 else out
-
-    def linear_level(self, beta: float) -> float:
-        """Largest level whose ellipsoid ``x^T P x < c`` lies where ``|K x| <= beta``.
-
-        Notes
-        -----
-        ``c = beta^2 / (K P^-1 K^T)``.
-        """
-        return float(beta**2 / (self.K @ np.linalg.solve(self.P, self.K)))
-
-    def to_dict(self) -> dict:
-        return {
-            "K": self.K.tolist(),
-            "P": self.P.tolist(),
-            "Q": self.Q.tolist(),
-            "R": float(self.R[0, 0]),
-            "eigenvalues_real": self.eigenvalues.real.tolist(),
-            "eigenvalues_imag": self.eigenvalues.imag.tolist(),
-            "catch_level": self.catch_level,
-        }
-
-
-def lqr_design(
-    model: Acrobot, Q: object = (10.0, 10.0, 1.0, 1.0), R: float = 1.0, *, catch_level: float = 10.0
-) -> LQRDesign:
-    """Design the balance LQR on the linearisation at the upright equilibrium ``z = 0``.
-
-    Parameters
-    ----------
-    model : Acrobot
-        The numeric model.
-    Q : float, sequence of 4 or 4x4 array
-        State weight.
-    R : float
-        Control weight.
-    catch_level : float
-        Level of the catch region ``x^T P x < catch_level``.
-
-    Returns
-    -------
-    LQRDesign
-
-    Notes
-    -----
-    ``A = df/dz(0)``, ``B = b``; ``P`` solves the continuous algebraic Riccati equation
-    ``A^T P + P A - P B R^-1 B^T P + Q = 0`` (:func:`scipy.linalg.solve_continuous_are`),
-    ``K = R^-1 B^T P`` and the cost-to-go of the linear closed loop is ``x^T P x``.
-    """
-    q = _weight_matrix(Q, 4, "Q")
-    r = np.array([[float(R)]])
-    if not r[0, 0] > 0.0:
-        raise ValueError(f"R must be positive, got {R!r}")
-    A = np.asarray(model.jac_f(np.zeros(4)), dtype=float)
-    B = np.asarray(model.b, dtype=float).reshape(4, 1)
-    P = scipy.linalg.solve_continuous_are(A, B, q, r)
-    P = 0.5 * (P + P.T)
-    K = np.linalg.solve(r, B.T @ P).reshape(-1)
-    eig = np.linalg.eigvals(A - B @ K.reshape(1, 4))
-    return LQRDesign(A=A, B=B, Q=q, R=r, P=P, K=K, eigenvalues=eig, catch_level=float(catch_level))
