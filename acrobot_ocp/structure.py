@@ -101,6 +101,7 @@ class SwitchingStructure:
         return "".join("+" if u > 0 else "-" for u in self.arc_controls)
 
     def to_dict(self) -> dict[str, Any]:
+        """Plain data for JSON, with the signature."""
         out: dict[str, Any] = {}
         for k in self.__dataclass_fields__:
             v = getattr(self, k)
@@ -137,6 +138,134 @@ def _blocks(signs: np.ndarray) -> list[tuple[int, int, int]]:
             out.append((start, k, int(signs[start])))
             start = k
     return out
+
+
+def _switching_function(result: Any, u: np.ndarray, beta: float | None) -> tuple[float, np.ndarray]:
+    """``beta`` (default from the problem, else ``max |u|``) and ``s_a / max |s_a|`` at the
+    nodes."""
+    problem = getattr(result, "problem", None)
+    if beta is None:
+        beta = float(problem.beta) if problem is not None else float(np.max(np.abs(u)))
+    if not (math.isfinite(beta) and beta > 0):
+        raise ValueError(f"beta must be positive, got {beta!r}")
+    lam = np.asarray(result.lam_nodes, dtype=float)
+    b = (
+        np.asarray(problem.model.b, dtype=float)
+        if problem is not None
+        else np.eye(lam.shape[1])[-1]
+    )
+    s_raw = lam @ b
+    s_max = float(np.max(np.abs(s_raw))) or 1.0
+    return beta, s_raw / s_max
+
+
+def _multiplier_agreement(result: Any, sat: np.ndarray, sign_u: np.ndarray, N: int) -> float:
+    """Fraction of saturated intervals with a non-negligible bound multiplier of the sign of
+    their bound (``nan`` without multipliers)."""
+    mu = getattr(result, "mu_u", None)
+    mult_agreement = math.nan
+    if mu is not None and np.size(mu) == N:
+        mu = np.asarray(mu, dtype=float)
+        big = sat & (np.abs(mu) > 1e-6 * max(float(np.max(np.abs(mu))), 1e-300))
+        if big.any():
+            mult_agreement = float(np.mean(np.sign(mu[big]) == sign_u[big]))
+    return mult_agreement
+
+
+def _arcs_from_control(
+    t: np.ndarray, u: np.ndarray, h: np.ndarray, sat: np.ndarray, sign_u: np.ndarray,
+    beta: float,
+) -> tuple[list[int], list[float], list[int]]:  # fmt: skip
+    """Arc signs, switch times and first intervals of the arcs.
+
+    The saturated intervals decide; unsaturated ones take the sign of u. An unsaturated
+    interval next to a switch holds it, at the time that reproduces its mean value.
+    """
+    arcs: list[int] = []
+    times: list[float] = []
+    starts: list[int] = []
+    for start, _stop, sg in _blocks(sign_u):
+        if not arcs:
+            arcs.append(sg)
+            starts.append(start)
+            continue
+        # Switch between the previous block (ending at start-1) and this one.
+        k_prev, k_next = start - 1, start
+        t_sw = t[start]
+        for k in (k_prev, k_next):
+            if not sat[k]:
+                # One intermediate interval: the switch time reproducing its mean value.
+                ua, ub = -sg * beta, sg * beta
+                frac = (u[k] - ub) / (ua - ub)
+                t_sw = t[k] + h[k] * float(np.clip(frac, 0.0, 1.0))
+                break
+        arcs.append(sg)
+        starts.append(start)
+        times.append(t_sw)
+    return arcs, times, starts
+
+
+def _longest_short_run(short: np.ndarray) -> int:
+    """The longest run of short interior arcs."""
+    run = best = 0
+    for flag in short[1:-1] if short.size > 2 else []:
+        run = run + 1 if flag else 0
+        best = max(best, run)
+    return best
+
+
+def _s_a_near_switches(
+    t: np.ndarray, s: np.ndarray, h: np.ndarray, times: list[float]
+) -> tuple[np.ndarray, float]:
+    """For each switch the nearest sign change of ``s_a`` within two intervals (``nan`` if
+    none; linear interpolation between nodes), and the largest distance between the two."""
+    N = h.size
+    zeros = []
+    for k in range(N):
+        if s[k] == 0.0 or s[k] * s[k + 1] < 0.0:
+            frac = s[k] / (s[k] - s[k + 1]) if s[k] != s[k + 1] else 0.0
+            zeros.append(t[k] + frac * h[k])
+    zeros_arr = np.asarray(zeros)
+    near = []
+    h_max = float(np.max(h))
+    for ts in times:
+        if zeros_arr.size:
+            j = int(np.argmin(np.abs(zeros_arr - ts)))
+            near.append(zeros_arr[j] if abs(zeros_arr[j] - ts) <= 2.0 * h_max else math.nan)
+        else:
+            near.append(math.nan)
+    near_arr = np.asarray(near)
+    both = np.isfinite(near_arr)
+    spread = (
+        float(np.max(np.abs(near_arr[both] - np.asarray(times)[both]))) if both.any() else math.nan
+    )
+    return near_arr, spread
+
+
+def _status(
+    windows: list[tuple[float, float]], chattering: bool, best: int, n_arcs: int, n_sw: int,
+    sign_agreement: float,
+) -> tuple[str, str]:  # fmt: skip
+    """Status and the first part of the message, in order of precedence."""
+    if windows:
+        return (
+            "singular_candidate",
+            f"{len(windows)} window(s) of unsaturated control with |s_a| small: singular arc?",
+        )
+    if chattering:
+        return (
+            "chattering",
+            f"{best} consecutive arcs of <= 2 intervals: switches accumulate (chattering?)",
+        )
+    if n_sw == 0:
+        return "no_switch", "one bang arc, no switch"
+    if math.isfinite(sign_agreement) and sign_agreement < 0.9:
+        return (
+            "inconsistent",
+            f"u = -beta sign(s_a) holds on only {100 * sign_agreement:.0f}% of the saturated "
+            "intervals: the costate estimates do not support this structure",
+        )
+    return "bang_bang", f"{n_arcs} bang arcs, {n_sw} switch(es)"
 
 
 def detect_structure(
@@ -183,20 +312,7 @@ def detect_structure(
     N = u.size
     if t.size != N + 1 or N == 0:
         raise ValueError(f"t_nodes must have len(u) + 1 = {N + 1} entries, got {t.size}")
-    problem = getattr(result, "problem", None)
-    if beta is None:
-        beta = float(problem.beta) if problem is not None else float(np.max(np.abs(u)))
-    if not (math.isfinite(beta) and beta > 0):
-        raise ValueError(f"beta must be positive, got {beta!r}")
-    lam = np.asarray(result.lam_nodes, dtype=float)
-    b = (
-        np.asarray(problem.model.b, dtype=float)
-        if problem is not None
-        else np.eye(lam.shape[1])[-1]
-    )
-    s_raw = lam @ b
-    s_max = float(np.max(np.abs(s_raw))) or 1.0
-    s = s_raw / s_max
+    beta, s = _switching_function(result, u, beta)
     h = np.diff(t)
     if min_window is None:
         min_window = max(3, N // 50)
@@ -206,67 +322,12 @@ def detect_structure(
     s_mid = 0.5 * (s[:-1] + s[1:])
     agree = -np.sign(s_mid) == sign_u
     sign_agreement = float(np.mean(agree[sat])) if sat.any() else math.nan
-    mu = getattr(result, "mu_u", None)
-    mult_agreement = math.nan
-    if mu is not None and np.size(mu) == N:
-        mu = np.asarray(mu, dtype=float)
-        big = sat & (np.abs(mu) > 1e-6 * max(float(np.max(np.abs(mu))), 1e-300))
-        if big.any():
-            mult_agreement = float(np.mean(np.sign(mu[big]) == sign_u[big]))
-
-    # Arc signs: the saturated intervals decide; unsaturated ones take the sign of u.
-    blocks = _blocks(sign_u)
-    arcs: list[int] = []
-    times: list[float] = []
-    starts: list[int] = []
-    for start, _stop, sg in blocks:
-        if not arcs:
-            arcs.append(sg)
-            starts.append(start)
-            continue
-        # Switch between the previous block (ending at start-1) and this one.
-        k_prev, k_next = start - 1, start
-        t_sw = t[start]
-        for k in (k_prev, k_next):
-            if not sat[k]:
-                # One intermediate interval: the switch time reproducing its mean value.
-                ua, ub = -sg * beta, sg * beta
-                frac = (u[k] - ub) / (ua - ub)
-                t_sw = t[k] + h[k] * float(np.clip(frac, 0.0, 1.0))
-                break
-        arcs.append(sg)
-        starts.append(start)
-        times.append(t_sw)
-    arc_lengths = np.diff(np.append(starts, N))
-    short = arc_lengths <= 2
-    # Chattering: runs of short interior arcs.
-    run = best = 0
-    for flag in short[1:-1] if short.size > 2 else []:
-        run = run + 1 if flag else 0
-        best = max(best, run)
+    mult_agreement = _multiplier_agreement(result, sat, sign_u, N)
+    arcs, times, starts = _arcs_from_control(t, u, h, sat, sign_u, beta)
+    short = np.diff(np.append(starts, N)) <= 2
+    best = _longest_short_run(short)  # chattering: runs of short interior arcs
     chattering = best >= chatter_min
-
-    # Sign changes of s_a near each switch (within two intervals).
-    zeros = []
-    for k in range(N):
-        if s[k] == 0.0 or s[k] * s[k + 1] < 0.0:
-            frac = s[k] / (s[k] - s[k + 1]) if s[k] != s[k + 1] else 0.0
-            zeros.append(t[k] + frac * h[k])
-    zeros_arr = np.asarray(zeros)
-    near = []
-    h_max = float(np.max(h))
-    for ts in times:
-        if zeros_arr.size:
-            j = int(np.argmin(np.abs(zeros_arr - ts)))
-            near.append(zeros_arr[j] if abs(zeros_arr[j] - ts) <= 2.0 * h_max else math.nan)
-        else:
-            near.append(math.nan)
-    near_arr = np.asarray(near)
-    both = np.isfinite(near_arr)
-    spread = (
-        float(np.max(np.abs(near_arr[both] - np.asarray(times)[both]))) if both.any() else math.nan
-    )
-
+    near_arr, spread = _s_a_near_switches(t, s, h, times)
     # Singular candidates: sustained unsaturated windows with small |s_a|.
     small = (~sat) & (np.abs(s_mid) <= singular_tol)
     windows = [
@@ -274,26 +335,7 @@ def detect_structure(
         for a, z, flag in _blocks(small.astype(int))
         if flag and z - a >= min_window
     ]
-
-    n_sw = len(times)
-    if windows:
-        status = "singular_candidate"
-        msg = f"{len(windows)} window(s) of unsaturated control with |s_a| small: singular arc?"
-    elif chattering:
-        status = "chattering"
-        msg = f"{best} consecutive arcs of <= 2 intervals: switches accumulate (chattering?)"
-    elif n_sw == 0:
-        status = "no_switch"
-        msg = "one bang arc, no switch"
-    elif math.isfinite(sign_agreement) and sign_agreement < 0.9:
-        status = "inconsistent"
-        msg = (
-            f"u = -beta sign(s_a) holds on only {100 * sign_agreement:.0f}% of the saturated "
-            "intervals: the costate estimates do not support this structure"
-        )
-    else:
-        status = "bang_bang"
-        msg = f"{len(arcs)} bang arcs, {n_sw} switch(es)"
+    status, msg = _status(windows, chattering, best, len(arcs), len(times), sign_agreement)
     sat_frac = float(np.mean(sat))
     msg += (
         f"; saturated {100 * sat_frac:.1f}% of intervals, sign agreement "
