@@ -74,10 +74,10 @@ def test_double_integrator_cvodes_and_other_start() -> None:
 
 # ------------------------------------------------------------------- derivative assembly
 def _reference_nlp(model, N: int, substeps: int, eps: float):
-    """The NLP of ``ocp._build`` written out as one SX graph (layout as documented there)."""
+    """The NLP of ``ocp.transcription.build_nlp`` written out as one SX graph (layout as documented there)."""
     import casadi as ca
 
-    from acrobot_ocp.ocp import _rk4_step
+    from acrobot_ocp.ocp.transcription import _rk4_step
 
     nx = model.nx
     f, b = model.casadi["f"], ca.DM(model.b)
@@ -105,12 +105,13 @@ def test_assembled_derivatives_match_casadi_ad(which: str) -> None:
     import casadi as ca
 
     from acrobot_ocp.dynamics import make_acrobot
-    from acrobot_ocp.ocp import _build, _ipopt_options
+    from acrobot_ocp.ocp.attempt import ipopt_options
+    from acrobot_ocp.ocp.transcription import build_nlp
 
     # The substeps used elsewhere, so that the compiled blocks come from the disk cache.
     model, substeps = (make_acrobot(), 4) if which == "acrobot" else (DoubleIntegrator(), 2)
     N, eps = 7, 0.1
-    built = _build(model, N, RK4(substeps=substeps), _ipopt_options(1e-10, 10, 10.0), None)
+    built = build_nlp(model, N, RK4(substeps=substeps), ipopt_options(1e-10, 10, 10.0), None)
     ref = _reference_nlp(model, N, substeps, eps)
     rng = np.random.default_rng(4)
     nx = model.nx

@@ -203,7 +203,7 @@ def test_backward_state_and_forward_dense_output_give_the_same_costate(
     # The costate runs along a state integrated backwards beside it; with no drift allowed
     # every segment is redone along the forward dense output instead. Both are DOP853 at
     # 1e-12. Empty times give an empty (rows, 0) array, as an OdeSolution does.
-    import acrobot_ocp.pmp as pmp
+    import acrobot_ocp.pmp.flow as pmp_flow  # the module that reads BACKWARD_DRIFT
 
     if case == "hand":
         problem, arcs, _ = acrobot_case
@@ -213,7 +213,7 @@ def test_backward_state_and_forward_dense_output_give_the_same_costate(
     fast = propagate(problem, arcs)
     backward = slice(4, None)  # Phi's rows of the joint (z, Phi) output
     assert all(rows == backward for stm in fast.stm for rows in stm.rows)  # no drift
-    monkeypatch.setattr(pmp, "BACKWARD_DRIFT", -1.0)
+    monkeypatch.setattr(pmp_flow, "BACKWARD_DRIFT", -1.0)
     slow = propagate(problem, arcs)
     assert not any(rows == backward for stm in slow.stm for rows in stm.rows)
     scale = float(np.max(np.abs(slow.phi_nodes)))
@@ -227,14 +227,14 @@ def test_costate_over_a_two_second_arc_as_accurate_as_a_tighter_integration(monk
     # random20_14's optimum (its fourth arc lasts 2.0 s): with the backward state run over
     # whole arcs Phi was 7.6e-11 (relative) from a 1e-13 integration, restarted every 0.5 s
     # it is 1.9e-11, as accurate as along the forward dense output.
-    import acrobot_ocp.pmp as pmp
+    import acrobot_ocp.pmp.flow as pmp_flow  # the module that reads BACKWARD_DRIFT
 
     problem = next(p for p in load_problems(["random20.toml"]) if p.name == "random20_14")
     times = [0.0, 0.386980651, 1.068718751, 1.884472371, 3.890447057, 4.277948792]
     arcs = [(times[k], times[k + 1], -4.0 * (-1.0) ** k) for k in range(5)]
     flow = propagate(problem, arcs)
     assert [len(stm.parts) for stm in flow.stm] == [1, 2, 2, 5, 1]
-    monkeypatch.setattr(pmp, "BACKWARD_DRIFT", -1.0)  # along the forward dense output
+    monkeypatch.setattr(pmp_flow, "BACKWARD_DRIFT", -1.0)  # along the forward dense output
     reference = propagate(problem, arcs, rtol=1e-13, atol=1e-13).phi_nodes
     scale = float(np.max(np.abs(reference)))
     np.testing.assert_allclose(flow.phi_nodes, reference, rtol=0, atol=4e-11 * scale)

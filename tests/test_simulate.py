@@ -359,7 +359,7 @@ def test_missed_double_zero_inside_one_step_is_found():
     """A double zero of s between two step ends is found from the negative minimum."""
     from types import SimpleNamespace
 
-    from acrobot_ocp.simulate import _missed_switch
+    from acrobot_ocp.simulation import _missed_switch
 
     def sol(t):
         return np.array([(np.asarray(t) - 1.0) ** 2 - 0.01, 0.0, 0.0, 0.0])
@@ -377,10 +377,7 @@ def test_missed_double_zero_inside_one_step_is_found():
 def test_sliding_is_reported(problem, monkeypatch):
     """Sliding cannot happen below the upright energy (see test_feedback); if the new control
     pushed s back at a switch, the simulator stops with reason "sliding" instead of looping."""
-    import importlib
-
-    # The package re-exports the function simulate(), which shadows the module attribute.
-    sim = importlib.import_module("acrobot_ocp.simulate")
+    import acrobot_ocp.simulation as sim  # the module whose energy phase reads switching_rate
 
     real = sim.switching_rate
     tr_ok = simulate(problem)
