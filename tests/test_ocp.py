@@ -74,7 +74,7 @@ def test_double_integrator_cvodes_and_other_start() -> None:
 
 # ------------------------------------------------------------------- derivative assembly
 def _reference_nlp(model, N: int, substeps: int, eps: float):
-    """The NLP of ``ocp.transcription.build_nlp`` written out as one SX graph (layout as documented there)."""
+    """The NLP of ``ocp.transcription.build_nlp`` as one SX graph (layout as documented there)."""
     import casadi as ca
 
     from acrobot_ocp.ocp.transcription import _rk4_step
@@ -311,3 +311,11 @@ def test_hard_random_starts_solved_by_the_homotopy() -> None:
         assert r.success and r.strategy == "regularised-homotopy", (i, r.message)
         assert r.tf <= traj.tf and r.stats["max_defect"] < 1e-8
         assert abs(problem.S(r.z_nodes[-1])) < 1e-8 and r.bang_fraction >= 0.95, i
+
+
+def test_strategy_registry_names_the_default_chain():
+    """Every strategy of the default chain is a registered object carrying its own name."""
+    from acrobot_ocp.ocp import DEFAULT_CHAIN, STRATEGIES
+
+    assert set(DEFAULT_CHAIN) == set(STRATEGIES)
+    assert all(STRATEGIES[name].name == name for name in STRATEGIES)

@@ -387,3 +387,17 @@ def test_sliding_is_reported(problem, monkeypatch):
     assert tr.events[-1].kind == "sliding"
     assert tr.t_end == pytest.approx(tr_ok.switch_times[0], abs=1e-9)
     monkeypatch.setattr(sim, "switching_rate", real)
+
+
+def test_the_simulator_module_and_the_old_import_path_agree():
+    """``acrobot_ocp.simulation`` is the module; the package's ``simulate`` and the old path
+    ``acrobot_ocp.simulate`` name the same function and result types."""
+    import acrobot_ocp
+    import acrobot_ocp.simulation as simulation
+    import acrobot_ocp.trajectory as trajectory
+    from acrobot_ocp.simulate import Arc as OldArc
+    from acrobot_ocp.simulate import Trajectory as OldTrajectory
+    from acrobot_ocp.simulate import simulate as old_simulate
+
+    assert simulation.simulate is old_simulate is acrobot_ocp.simulate
+    assert OldTrajectory is trajectory.Trajectory and OldArc is trajectory.Arc
