@@ -73,12 +73,11 @@ class LQRBalance:
 
     Notes
     -----
-    The defaults were chosen on the paper's model with ``beta = 4``: the saturated LQR
-    (gains ``|K| ~ 600``) has a small region of attraction, and the coast on ``Ehat = -eps``
-    comes near upright only rarely. With ``Q = diag(10, 10, 1, 1)``, ``R = 1`` and level 10
-    the three Table I cases are caught (after long coasts) and balanced; larger levels (100)
-    catch earlier but lose the acrobot. The level is not a certificate: inside the ellipsoid
-    ``x^T P x < beta^2 / (K P^-1 K^T)`` (about 0.9 here) the linear loop never saturates.
+    The defaults suit the paper's model with ``beta = 4``: the saturated LQR (large gains)
+    has a small region of attraction, and the coast on ``Ehat = -eps`` comes near upright only
+    rarely, so the level trades an early catch against losing the acrobot after it. The
+    level is not a certificate: only inside the ellipsoid ``x^T P x < beta^2 / (K P^-1 K^T)``
+    (:meth:`LQRDesign.linear_level`) does the linear loop never saturate.
     """
 
     Q: object = (10.0, 10.0, 1.0, 1.0)

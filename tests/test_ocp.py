@@ -200,17 +200,15 @@ def test_table1_costates(table1) -> None:
         assert abs(cosine) > 1 - 1e-6, (problem.name, cosine)
         assert r.nu[0] < 0
         nu_pmp = -1.0 / (r.u[-1] * problem.model.chi(r.z_nodes[-1]))
-        # Equal up to the O(h) discretisation of the last interval (measured 2.2 % on case 1,
-        # 7.5 % on case 2).
+        # Equal up to the O(h) discretisation of the last interval.
         assert abs(r.nu[0] / nu_pmp - 1.0) < 0.1, (problem.name, r.nu[0], nu_pmp)
         # lam(tf) = nu grad S with the terminal multiplier.
         assert np.allclose(lam, r.nu[0] * grad, rtol=1e-9, atol=1e-9)
         # H = lam^T (f + b u): the tf-stationarity of the NLP makes its mean over the nodes
-        # -1 (to the RK4 error of dF/dh, measured 3e-4). Per node it is NOT within 1e-2 of -1
-        # at N = 100: H is constant on each arc but jumps at each switch by du * lam4(t_s),
-        # because the uniform grid snaps the switches to nodes where lam4 is O(h), not zero
-        # (measured: per-arc H from -1.206 to -0.915 on case 1, -1.037 to -0.925 on case 2,
-        # -1.033 / -0.969 on case 3). The switch-time optimisation downstream removes this.
+        # -1 (to the RK4 error of dF/dh). Per node it is NOT within 1e-2 of -1 at N = 100:
+        # H is constant on each arc but jumps at each switch by du * lam4(t_s), because the
+        # uniform grid snaps the switches to nodes where lam4 is O(h), not zero. The
+        # switch-time optimisation downstream removes this.
         H = r.hamiltonian()
         assert abs(H.mean() + 1.0) < 1e-3, (problem.name, H.mean())
         good = _interior_nodes(r)
@@ -294,7 +292,7 @@ def test_random20_all_converge() -> None:
 def test_hard_random_starts_solved_by_the_homotopy() -> None:
     """Starts of the random20 distribution (another seed) on which IPOPT fails from the feedback
     start at rho = 0.1 and at rho = 1: the further first-stage weights (10, 30, 3) solve them
-    (before they were left to the direct/grid/tf fallbacks, two unsolved: indices 13, 27)."""
+    within the homotopy."""
     import math
 
     from acrobot_ocp.dynamics import make_acrobot

@@ -224,9 +224,8 @@ def test_backward_state_and_forward_dense_output_give_the_same_costate(
 
 
 def test_costate_over_a_two_second_arc_as_accurate_as_a_tighter_integration(monkeypatch):
-    # random20_14's optimum (its fourth arc lasts 2.0 s): with the backward state run over
-    # whole arcs Phi was 7.6e-11 (relative) from a 1e-13 integration, restarted every 0.5 s
-    # it is 1.9e-11, as accurate as along the forward dense output.
+    # random20_14's optimum (its fourth arc lasts 2.0 s): with the backward state restarted
+    # on short segments, Phi is as accurate as along the forward dense output.
     import acrobot_ocp.pmp.flow as pmp_flow  # the module that reads BACKWARD_DRIFT
 
     problem = next(p for p in load_problems(["random20.toml"]) if p.name == "random20_14")
@@ -297,7 +296,7 @@ def test_acrobot_one_switch_extremal_passes_and_a_shifted_switch_fails():
     assert tf < 2.40  # faster than the energy law (2.4084 s)
     report = verify(problem, [(0.0, ts, 4.0), (ts, tf, -4.0)], tol=1e-5)
     assert report.satisfied, report.message
-    assert report.max_residual < 1e-7  # ts from the minimiser: residual 1.8e-9 measured
+    assert report.max_residual < 1e-7  # ts from the minimiser, to its xatol
     assert abs(report.lam4_at_switches[0]) < 1e-8
     assert report.switch_time_gaps[0] < 1e-6
     assert report.sign_agreement > 1.0 - 1e-6
