@@ -74,10 +74,10 @@ def test_double_integrator_cvodes_and_other_start() -> None:
 
 # ------------------------------------------------------------------- derivative assembly
 def _reference_nlp(model, N: int, substeps: int, eps: float):
-    """The NLP of ``ocp._build`` written out as one SX graph (layout as documented there)."""
+    """The NLP of ``ocp.transcription.build_nlp`` as one SX graph (layout as documented there)."""
     import casadi as ca
 
-    from acrobot_ocp.ocp import _rk4_step
+    from acrobot_ocp.ocp.transcription import _rk4_step
 
     nx = model.nx
     f, b = model.casadi["f"], ca.DM(model.b)
@@ -105,12 +105,13 @@ def test_assembled_derivatives_match_casadi_ad(which: str) -> None:
     import casadi as ca
 
     from acrobot_ocp.dynamics import make_acrobot
-    from acrobot_ocp.ocp import _build, _ipopt_options
+    from acrobot_ocp.ocp.attempt import ipopt_options
+    from acrobot_ocp.ocp.transcription import build_nlp
 
     # The substeps used elsewhere, so that the compiled blocks come from the disk cache.
     model, substeps = (make_acrobot(), 4) if which == "acrobot" else (DoubleIntegrator(), 2)
     N, eps = 7, 0.1
-    built = _build(model, N, RK4(substeps=substeps), _ipopt_options(1e-10, 10, 10.0), None)
+    built = build_nlp(model, N, RK4(substeps=substeps), ipopt_options(1e-10, 10, 10.0), None)
     ref = _reference_nlp(model, N, substeps, eps)
     rng = np.random.default_rng(4)
     nx = model.nx
@@ -199,17 +200,15 @@ def test_table1_costates(table1) -> None:
         assert abs(cosine) > 1 - 1e-6, (problem.name, cosine)
         assert r.nu[0] < 0
         nu_pmp = -1.0 / (r.u[-1] * problem.model.chi(r.z_nodes[-1]))
-        # Equal up to the O(h) discretisation of the last interval (measured 2.2 % on case 1,
-        # 7.5 % on case 2).
+        # Equal up to the O(h) discretisation of the last interval.
         assert abs(r.nu[0] / nu_pmp - 1.0) < 0.1, (problem.name, r.nu[0], nu_pmp)
         # lam(tf) = nu grad S with the terminal multiplier.
         assert np.allclose(lam, r.nu[0] * grad, rtol=1e-9, atol=1e-9)
         # H = lam^T (f + b u): the tf-stationarity of the NLP makes its mean over the nodes
-        # -1 (to the RK4 error of dF/dh, measured 3e-4). Per node it is NOT within 1e-2 of -1
-        # at N = 100: H is constant on each arc but jumps at each switch by du * lam4(t_s),
-        # because the uniform grid snaps the switches to nodes where lam4 is O(h), not zero
-        # (measured: per-arc H from -1.206 to -0.915 on case 1, -1.037 to -0.925 on case 2,
-        # -1.033 / -0.969 on case 3). The switch-time optimisation downstream removes this.
+        # -1 (to the RK4 error of dF/dh). Per node it is NOT within 1e-2 of -1 at N = 100:
+        # H is constant on each arc but jumps at each switch by du * lam4(t_s), because the
+        # uniform grid snaps the switches to nodes where lam4 is O(h), not zero. The
+        # switch-time optimisation downstream removes this.
         H = r.hamiltonian()
         assert abs(H.mean() + 1.0) < 1e-3, (problem.name, H.mean())
         good = _interior_nodes(r)
@@ -293,7 +292,7 @@ def test_random20_all_converge() -> None:
 def test_hard_random_starts_solved_by_the_homotopy() -> None:
     """Starts of the random20 distribution (another seed) on which IPOPT fails from the feedback
     start at rho = 0.1 and at rho = 1: the further first-stage weights (10, 30, 3) solve them
-    (before they were left to the direct/grid/tf fallbacks, two unsolved: indices 13, 27)."""
+    within the homotopy."""
     import math
 
     from acrobot_ocp.dynamics import make_acrobot
@@ -310,3 +309,11 @@ def test_hard_random_starts_solved_by_the_homotopy() -> None:
         assert r.success and r.strategy == "regularised-homotopy", (i, r.message)
         assert r.tf <= traj.tf and r.stats["max_defect"] < 1e-8
         assert abs(problem.S(r.z_nodes[-1])) < 1e-8 and r.bang_fraction >= 0.95, i
+
+
+def test_strategy_registry_names_the_default_chain():
+    """Every strategy of the default chain is a registered object carrying its own name."""
+    from acrobot_ocp.ocp import DEFAULT_CHAIN, STRATEGIES
+
+    assert set(DEFAULT_CHAIN) == set(STRATEGIES)
+    assert all(STRATEGIES[name].name == name for name in STRATEGIES)
