@@ -32,40 +32,32 @@ import casadi as ca
 import numpy as np
 from scipy.stats import norm, qmc
 
-from ._fork import side_by_side
 from .caching import model_cache
+from .dynamics import ControlAffineModel
+from .integrators import compile_step, rk4, state_costate_rhs
 from .io import to_plain
+from .parallel import Executor, ForkedProcesses, Serial
 from .problem import Problem
 
-__all__ = ["ExtremalField", "sample_extremals"]
+__all__ = ["ExtremalField", "sample_extremals", "sample_field"]
 
 
 @model_cache(maxsize=16)
-def _costate_step(model: Any) -> ca.Function:
+def _costate_step(model: ControlAffineModel) -> ca.Function:
     """``(y, h, beta) -> (y(h), b^T lam(h))`` for ``y = (z, lam)``: one RK4 step of the
     extremal, the costate renormalised (only its direction matters); compiled to C when a
-    compiler is available (2.4x faster than CasADi's virtual machine here)."""
+    compiler is available."""
     nx = int(model.nx)
     b = ca.DM(np.asarray(model.b, dtype=float))
-    f, jac = model.casadi["f"], model.casadi["jac_f"]
     y, h, beta = ca.SX.sym("y", 2 * nx), ca.SX.sym("h"), ca.SX.sym("beta")
 
     def rhs(w: Any) -> Any:
-        z, lam = w[:nx], w[nx:]
-        u = -beta * ca.sign(ca.dot(b, lam))
-        return ca.vertcat(f(z) + b * u, -ca.mtimes(jac(z).T, lam))
+        return state_costate_rhs(model, w, -beta * ca.sign(ca.dot(b, w[nx:])))
 
-    k1 = rhs(y)
-    k2 = rhs(y + h / 2 * k1)
-    k3 = rhs(y + h / 2 * k2)
-    k4 = rhs(y + h * k3)
-    w = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    w = rk4(rhs, y, h)
     lam = w[nx:] / ca.norm_2(w[nx:])
     step = ca.Function("extremal_step", [y, h, beta], [ca.vertcat(w[:nx], lam), ca.dot(b, lam)])
-    from .codegen import compile_functions
-
-    lib = compile_functions({step.name(): step}, tag="extremal_rk4", optimization="-O1")
-    return lib[step.name()] if lib is not None else step
+    return compile_step([step], tag="extremal_rk4")
 
 
 @dataclass(frozen=True)
@@ -183,15 +175,15 @@ def sample_extremals(
     samples : int
         Number of costate directions ``M`` (a power of 2 keeps the Sobol points balanced).
     h : float
-        RK4 step, s. At 0.02 s the earliest sampled hits of the Table I cases lie 0.2-1.7 %
-        above their optima; at 0.04 s the earliest four extremals missed the best optimum on 7
-        of the 23 cases of ``problems/`` (4096 directions).
+        RK4 step, s. The sampled hits and switches carry the step's error: the default keeps
+        the earliest extremals within a few per cent of the optima, in their basins; a step
+        twice as long lets the earliest starts miss the best basin on some cases.
     seed : int
         Seed of the Sobol scrambling: the field is deterministic for a seed.
     fork : bool
         Integrate half of the directions in a forked child (see
-        :func:`~acrobot_ocp._fork.side_by_side`): the same numbers in about half the time on
-        two cores.
+        :func:`~acrobot_ocp.parallel.side_by_side`): the same numbers in about half the time
+        on two cores.
 
     Returns
     -------
@@ -204,6 +196,21 @@ def sample_extremals(
     a sign change of ``g`` from its sign at ``z0``, a switch a sign change of ``b^T lam``,
     both located by linear interpolation within the step.
     """
+    executor = ForkedProcesses(2) if fork else Serial()
+    return sample_field(problem, t_max=t_max, samples=samples, h=h, seed=seed, executor=executor)
+
+
+def sample_field(
+    problem: Problem,
+    *,
+    t_max: float,
+    samples: int = 2048,
+    h: float = 0.02,
+    seed: int = 0,
+    executor: Executor,
+) -> ExtremalField:
+    """:func:`sample_extremals` on an executor: with more than one process, half of the
+    directions are integrated beside the other half (the same numbers either way)."""
     if isinstance(samples, bool) or not float(samples).is_integer() or samples < 1:
         raise ValueError(f"samples must be a positive integer, got {samples!r}")
     for name, value in (("t_max", t_max), ("h", h)):
@@ -238,9 +245,9 @@ def sample_extremals(
     def integrate(part: slice) -> tuple[np.ndarray, list[list[float]]]:
         return _integrate(problem, lam0[part], g0, float(t_max), float(h))
 
-    half = M // 2 if fork else M
-    (hits_a, sw_a), (hits_b, sw_b) = side_by_side(
-        partial(integrate, slice(0, half)), partial(integrate, slice(half, M)), fork=fork
+    half = M // 2 if executor.processes > 1 else M
+    (hits_a, sw_a), (hits_b, sw_b) = executor.side_by_side(
+        partial(integrate, slice(0, half)), partial(integrate, slice(half, M))
     )
     t_hit, switches = np.concatenate([hits_a, hits_b]), sw_a + sw_b
     # A switch interpolated past the hit within the same step does not belong to the arcs.

@@ -7,6 +7,7 @@ import json
 import math
 import os
 import re
+from contextlib import contextmanager
 
 import numpy as np
 import pytest
@@ -19,7 +20,6 @@ from acrobot_ocp import (
     load_problems,
 )
 from acrobot_ocp.optimal import (
-    _neighbours,
     costate_from_multiplier,
     dense_trajectory,
     refine,
@@ -27,6 +27,11 @@ from acrobot_ocp.optimal import (
     shoot_indirect,
     solve_switching_times,
 )
+from acrobot_ocp.optimal.chain import read_settings
+from acrobot_ocp.optimal.search import SearchSettings, explore, neighbours
+from acrobot_ocp.optimal.starts import collect_starts
+from acrobot_ocp.optimal.timing import Stopwatch
+from acrobot_ocp.parallel import ForkedProcesses, Serial
 
 
 def _di(z0=(1.0, 0.0), beta=1.0) -> Problem:
@@ -102,109 +107,100 @@ def test_refine_is_deterministic_for_a_seed():
     assert [o["tf"] for o in a.local_optima] == [o["tf"] for o in b.local_optima]
 
 
-def _die(job):
-    os._exit(3)  # a search worker killed (out of memory, a signal): no result, no exception
+class _CountingForks(ForkedProcesses):
+    """Forked workers that record the size of every batch they are given."""
+
+    def __init__(self, processes):
+        super().__init__(processes)
+        self.batches = []
+
+    @contextmanager
+    def pool(self, task, width):
+        with super().pool(task, width) as run:
+            outer = self
+
+            class Counted:
+                @property
+                def lost(self):
+                    return run.lost
+
+                def __call__(self, jobs):
+                    outer.batches.append(len(jobs))
+                    return run(jobs)
+
+            yield Counted()
+
+
+class _DyingForks(ForkedProcesses):
+    """Forked workers that die at their first job (out of memory, a signal): no result."""
+
+    @contextmanager
+    def pool(self, task, width):
+        parent = os.getpid()
+
+        def dies_in_a_worker(job):
+            if os.getpid() != parent:
+                os._exit(3)
+            return task(job)
+
+        with super().pool(dies_in_a_worker, width) as run:
+            yield run
 
 
 @pytest.mark.parametrize("name", ["table1_case3.toml", "table1_case2.toml"])
-def test_forked_search_gives_the_serial_result(monkeypatch, name):
-    """The rounds' starts run in forked workers and are recorded in their order: the result,
-    every local optimum and where it came from, is the serial one to the last bit."""
-    import acrobot_ocp.optimal as optimal
-
-    maps = []
-
-    class Spy(optimal.ProcessPoolExecutor):
-        def map(self, fn, *iterables, **kwargs):
-            jobs = list(iterables[0])
-            maps.append(len(jobs))
-            return super().map(fn, jobs, **kwargs)
-
+def test_forked_search_gives_the_serial_result(name):
+    """The rounds' starts run in forked workers and are recorded in their order: every local
+    optimum and where it came from is the serial one to the last bit."""
     problem = load_problem(name)
-    # One round of moves and perturbations after the starts (by default the field's starts
-    # replace the rounds): both go to the workers.
-    checks = {"check_doubling": False, "verify_pmp": False, "max_rounds": 1}
-    serial = refine(problem, processes=1, **checks)
-    monkeypatch.setattr(optimal, "ProcessPoolExecutor", Spy)
-    forked = refine(problem, processes=2, **checks)
-    assert len(maps) == 2 and maps[1] >= 6, maps
-    assert forked.tf == serial.tf and forked.status == serial.status == "optimal"
-    assert np.array_equal(forked.switch_times, serial.switch_times)
-    assert forked.local_optima == serial.local_optima
+    settings = read_settings(problem, processes=1)
+    starts = collect_starts(problem, None, None, settings, Serial(), Stopwatch()).starts
+    # One round of moves and perturbations after the starts: both go to the workers.
+    search = SearchSettings(max_rounds=1)
+    serial, _ = explore(problem, starts, search, Serial())
+    forks = _CountingForks(2)
+    forked, notes = explore(problem, starts, search, forks)
+    assert len(forks.batches) == 2 and forks.batches[1] >= 6, forks.batches
+    assert not notes
+    assert forked.optima == serial.optima and serial.best() is not None
 
 
 def test_forked_checks_give_the_serial_result(monkeypatch):
-    """With the search forked, the second-order Hessian runs beside the indirect shooting and
-    the doubling check beside the PMP verification, each in a forked child: the same numbers."""
-    import acrobot_ocp.optimal as optimal
-
+    """With the search forked, half of the field runs in a forked child, the second-order
+    Hessian beside the indirect shooting and the doubling check beside the PMP verification:
+    the same numbers."""
     problem = load_problem("table1_case3.toml")
     serial = refine(problem, processes=1)
     forks = []
+    original = ForkedProcesses.side_by_side
 
-    def spy(here, there, *, fork):
-        forks.append(fork)
-        return optimal_side_by_side(here, there, fork=fork)
+    def spy(self, here, there):
+        forks.append(self.processes)
+        return original(self, here, there)
 
-    optimal_side_by_side = optimal.side_by_side
-    monkeypatch.setattr(optimal, "side_by_side", spy)
+    monkeypatch.setattr(ForkedProcesses, "side_by_side", spy)
     forked = refine(problem, processes=2)
-    assert forks == [True, True]
+    assert forks == [2, 2, 2]  # the field, the indirect shooting, the PMP verification
     assert forked.status == serial.status == "optimal"
+    assert forked.tf == serial.tf and np.array_equal(forked.switch_times, serial.switch_times)
+    assert forked.local_optima == serial.local_optima
     assert forked.second_order == serial.second_order
     assert forked.tf_doubling_change == serial.tf_doubling_change < 1e-10
     assert forked.pmp.max_residual == serial.pmp.max_residual <= 1e-8
     assert set(forked.stage_times) == set(serial.stage_times)
 
 
-def test_a_dead_search_worker_costs_time_not_the_result(monkeypatch):
-    import acrobot_ocp.optimal as optimal
-
+def test_a_dead_search_worker_costs_time_not_the_result():
     problem = _di((0.3, 0.4))
-    serial = refine(problem, processes=1)
-    monkeypatch.setattr(optimal, "_search_in_worker", _die)
-    result = refine(problem, processes=2)
-    assert result.message.count("search workers lost") == 1, result.message
-    assert result.tf == serial.tf and result.status == "optimal"
-    assert result.local_optima == serial.local_optima
-
-
-def test_no_forked_search_inside_a_pool_worker_or_where_a_fork_is_unsafe(monkeypatch):
-    """One search process per usable CPU, but 1 inside a pool's worker (a sweep's workers
-    already use every core) and 1 where a fork is unsafe."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
-    import acrobot_ocp.optimal as optimal
-
-    monkeypatch.setattr(optimal.os, "sched_getaffinity", lambda pid: set(range(4)), raising=False)
-    monkeypatch.setattr(optimal, "fork_is_safe", lambda: True)
-    assert optimal.default_processes() == 4
-    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork")) as pool:
-        assert pool.submit(optimal.default_processes).result() == 1  # the patches carry over
-    monkeypatch.setattr(optimal, "fork_is_safe", lambda: False)
-    assert optimal.default_processes() == 1
-
-
-def test_a_fork_beside_another_thread_is_unsafe():
-    """A thread (a Jupyter kernel's, a progress bar's) may hold a lock at the fork and
-    deadlock the child."""
-    import threading
-
-    from acrobot_ocp._fork import fork_is_safe
-
-    stop = threading.Event()
-    other = threading.Thread(target=stop.wait)
-    other.start()
-    try:
-        assert not fork_is_safe()
-    finally:
-        stop.set()
-        other.join()
+    beta = float(problem.beta)
+    starts = [("default +-", [beta, -beta], [1.0, 1.0]), ("default -+", [-beta, beta], [1.0, 1.0])]
+    serial, _ = explore(problem, starts, SearchSettings(), Serial())
+    archive, notes = explore(problem, starts, SearchSettings(), _DyingForks(2))
+    assert len(notes) == 1 and "search workers lost" in notes[0], notes
+    assert archive.optima == serial.optima and serial.best() is not None
 
 
 def test_neighbour_structures():
-    nb = _neighbours([1.0, -1.0, 1.0], [1.0, 2.0, 1.0])
+    nb = neighbours([1.0, -1.0, 1.0], [1.0, 2.0, 1.0])
     labels = [n[0] for n in nb]
     assert labels == ["+1 end", "+1 start", "-1 end", "-1 start", "+2 split"]
     for _, u, d in nb:
@@ -321,9 +317,9 @@ def test_search_explores_the_starts_when_none_reaches_an_optimum(monkeypatch):
     """On 1 point of the 400-point gap map both starts failed; the search must then explore
     around the starts instead of falling back to the feedback law. Here: the double
     integrator with its two default starts made to fail."""
-    import acrobot_ocp.optimal as optimal
+    import acrobot_ocp.optimal.search as search
 
-    original = optimal.solve_switching_times
+    original = search.solve_switching_times
     calls = []
 
     def first_two_fail(problem, controls, durations, **kwargs):
@@ -332,7 +328,7 @@ def test_search_explores_the_starts_when_none_reaches_an_optimum(monkeypatch):
             kwargs.update(max_iter=1, max_failures=1)
         return original(problem, controls, durations, **kwargs)
 
-    monkeypatch.setattr(optimal, "solve_switching_times", first_two_fail)
+    monkeypatch.setattr(search, "solve_switching_times", first_two_fail)
     result = refine(_di(), processes=1)  # the calls are counted in this process
     assert len(calls) > 2
     assert result.status == "optimal", result.message
@@ -368,13 +364,13 @@ def test_warm_start_rejects_a_wrong_multiplier():
 
 
 def test_failed_polish_is_not_a_success(monkeypatch):
-    import acrobot_ocp.optimal as optimal
+    import acrobot_ocp.optimal.switching as switching
 
     def stalled(problem, controls, d0, nu0, steps, stages, **kwargs):
         d = np.asarray(d0, dtype=float)
         return d, np.asarray(nu0, dtype=float), np.eye(d.size), 1, 1.0, 1.0, "stalled"
 
-    monkeypatch.setattr(optimal, "_kkt_newton", stalled)
+    monkeypatch.setattr(switching, "kkt_newton", stalled)
     problem = load_problem("table1_case3.toml")
     sto = solve_switching_times(problem, [4.0, -4.0], [1.24, 1.15])
     assert sto.status == "polish_stalled" and not sto.success

@@ -1,0 +1,475 @@
+"""The optimal chain (:func:`refine`) as a sequence of named stages.
+
+1. settings (:func:`read_settings`: the arguments, else the ``[optimal]`` table);
+2. collect the starts (:func:`~acrobot_ocp.optimal.starts.collect_starts`);
+3. explore: the multi-start search into an archive of optima
+   (:func:`~acrobot_ocp.optimal.search.explore`);
+4. polish the best optimum: accurate switching times, indirect shooting, dense samples and
+   the second-order check, with a repair when ``lam4`` has the wrong sign inside an arc;
+5. the answer and its status (never slower than the feedback law);
+6. final checks: Pontryagin verification and the step-doubling check;
+7. the :class:`~acrobot_ocp.optimal.result.OptimalResult`.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from functools import partial
+from typing import Any
+
+import numpy as np
+
+from ..parallel import Executor, Serial, default_processes, executor_for
+from ..pmp import PMPReport, verify
+from ..problem import Problem
+from .flow import H_COARSE, H_FINE, STAGES, sto_hessian
+from .indirect import costate_from_multiplier, shoot_indirect
+from .result import (
+    IndirectSolution,
+    OptimalResult,
+    OptimalTrajectory,
+    SwitchingTimeSolution,
+    signature,
+)
+from .search import Archive, SearchSettings, StartSolver, explore, repair
+from .second_order import dense_trajectory, second_order_check
+from .starts import Starts, collect_starts
+from .switching import solve_switching_times
+from .timing import Stopwatch, timed
+
+__all__ = ["RefineSettings", "read_settings", "refine"]
+
+
+@dataclass(frozen=True)
+class RefineSettings:
+    """Everything :func:`refine` is asked to do, validated (see its parameters)."""
+
+    seed: int = 0
+    n_starts: int = 2
+    N_list: tuple[int, ...] = ()
+    tol: float = 1e-12
+    max_arcs: int = 40
+    max_rounds: int | None = None
+    explore_margin: float = 0.0
+    field_samples: int = 2048
+    field_starts: int = 4
+    processes: int = 1
+    h_max: float = H_FINE
+    h_search: float = H_COARSE
+    check_doubling: bool = True
+    verify_pmp: bool = True
+    neighbours: bool = True
+
+
+def _count(name: str, value: Any, low: int) -> int:
+    if isinstance(value, bool) or not float(value).is_integer() or value < low:
+        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+    return int(value)
+
+
+def read_settings(problem: Problem, **given: Any) -> RefineSettings:
+    """The settings of :func:`refine`: each argument given (not ``None``), else the problem's
+    ``[optimal]`` table, else the default; validated.
+
+    The table may set ``seed``, ``n_starts``, ``N_list``, ``tol``, ``max_arcs``,
+    ``max_rounds``, ``explore_margin``, ``field_samples`` and ``field_starts``; ``processes``
+    and the step bounds and switches are arguments only.
+    """
+    table: Mapping[str, Any] = problem.section("optimal")
+    defaults = RefineSettings()
+
+    def setting(key: str) -> Any:
+        value = given.get(key)
+        return value if value is not None else table.get(key, getattr(defaults, key))
+
+    seed, n_starts = int(setting("seed")), int(setting("n_starts"))
+    N_list, tol, max_arcs = (
+        tuple(setting("N_list")),
+        float(setting("tol")),
+        int(setting("max_arcs")),
+    )
+    rounds = setting("max_rounds")
+    if rounds is not None and (isinstance(rounds, bool) or not float(rounds).is_integer()):
+        raise ValueError(f"max_rounds must be an integer, got {rounds!r}")
+    max_rounds = None if rounds is None else int(rounds)
+    explore_margin = float(setting("explore_margin"))
+    field_samples = _count("field_samples", setting("field_samples"), 0)
+    field_starts = _count("field_starts", setting("field_starts"), 0)
+    processes = given.get("processes")
+    if processes is not None:
+        if isinstance(processes, bool) or not float(processes).is_integer() or processes < 1:
+            raise ValueError(f"processes must be a positive integer, got {processes!r}")
+        processes = int(processes)
+        if processes > 1 and "fork" not in multiprocessing.get_all_start_methods():
+            raise ValueError(f"processes > 1 needs the fork start method, got {processes}")
+    if n_starts < 0 or max_arcs < 1:
+        raise ValueError(f"n_starts must be >= 0 and max_arcs >= 1, got {n_starts}, {max_arcs}")
+    if (max_rounds or 0) < 0 or not (math.isfinite(explore_margin) and explore_margin >= 0.0):
+        raise ValueError(
+            f"max_rounds and explore_margin must be >= 0, got {max_rounds}, {explore_margin}"
+        )
+    switches = {k: given[k] for k in ("h_max", "h_search", "check_doubling", "verify_pmp",
+                                      "neighbours") if given.get(k) is not None}  # fmt: skip
+    return replace(
+        defaults, seed=seed, n_starts=n_starts, N_list=N_list, tol=tol, max_arcs=max_arcs,
+        max_rounds=max_rounds, explore_margin=explore_margin, field_samples=field_samples,
+        field_starts=field_starts,
+        processes=processes if processes is not None else default_processes(), **switches,
+    )  # fmt: skip
+
+
+def refine(
+    problem: Problem,
+    direct: Any = None,
+    *,
+    feedback: Any = None,
+    seed: int | None = None,
+    n_starts: int | None = None,
+    N_list: Sequence[int] | None = None,
+    tol: float | None = None,
+    max_arcs: int | None = None,
+    h_max: float = H_FINE,
+    h_search: float = H_COARSE,
+    check_doubling: bool = True,
+    verify_pmp: bool = True,
+    neighbours: bool = True,
+    max_rounds: int | None = None,
+    explore_margin: float | None = None,
+    field_samples: int | None = None,
+    field_starts: int | None = None,
+    processes: int | None = None,
+) -> OptimalResult:
+    """The true time-optimal solution: structure -> switching times -> indirect -> checks.
+
+    Parameters
+    ----------
+    problem : Problem
+        Its ``[optimal]`` table may set ``seed``, ``n_starts``, ``N_list``, ``tol``,
+        ``max_arcs``, ``max_rounds``, ``explore_margin``, ``field_samples``,
+        ``field_starts``; explicit arguments win.
+    direct : OCPResult, optional
+        A direct solution; its structure (:func:`~acrobot_ocp.structure.detect_structure`) is
+        a start of the search and its ``tf`` an upper reference.
+    feedback : Trajectory, optional
+        The feedback law's trajectory (simulated when ``None`` and the model is an acrobot);
+        its arcs are a start, and the result is never worse than it.
+    seed : int
+        Seed of the perturbed starts and of the field (default 0): the result is
+        deterministic for a seed.
+    n_starts : int
+        Number of randomly perturbed starts around the explored structure (default 2).
+    N_list : sequence of int
+        Extra direct solutions on these grids are solved (warm-started from the feedback) and
+        their structures used as starts (default none: each costs a direct solve).
+    tol : float
+        Tolerance of the switching-time polish on the KKT residual (default 1e-12).
+    max_arcs : int
+        Structures with more arcs are not tried (default 40).
+    h_max, h_search : float
+        Step bounds of the accurate and of the search integrations, s.
+    check_doubling : bool
+        Re-solve with halved steps and report ``tf_doubling_change``.
+    verify_pmp : bool
+        Run :func:`acrobot_ocp.pmp.verify` on the result.
+    neighbours : bool
+        Try the structures with one arc more or fewer and with two more.
+    max_rounds : int
+        Rounds of the structure search after the starts: each explores the neighbours (and
+        perturbations) of one local optimum; it stops when no optimum is left to explore.
+        Default 0 when the field of extremals gave starts (they start in the global basin),
+        else 3.
+    explore_margin : float
+        Which optima are explored: the best unexplored one with ``tf <= (1 + margin) tf_best``
+        (default 0: only the best, a greedy descent; a margin explores more at a higher cost).
+    field_samples : int
+        Extremals sampled from ``z0`` (default 2048; 0: none), see
+        :func:`~acrobot_ocp.extremals.sample_extremals`: for a scalar terminal surface the
+        optimum is the earliest first arrival on it over all initial costate directions, so
+        the earliest sampled extremals start the search in the global basin. Their horizon is
+        ``FIELD_HORIZON`` times the better of the feedback and direct ``tf``.
+    field_starts : int
+        The earliest distinct sampled extremals used as starts (default 4).
+    processes : int, optional
+        Forked processes that solve the starts of one search round at once, at most one per
+        start of a round. Default: :func:`~acrobot_ocp.parallel.default_processes` (the usable
+        CPUs where a fork is safe, else 1, and 1 in any multiprocessing child). An explicit
+        number forks wherever the fork start method exists. A start's solve depends only on
+        its inputs and the solutions are recorded in the starts' order, so the result is the
+        same for any number; should a worker die or the fork fail, the search goes on in this
+        process. Where the search forks, so does the field of extremals (half of its
+        directions in a forked child), and so do two checks: the second-order Hessian beside
+        the indirect shooting, the doubling check beside the PMP verification.
+
+    Returns
+    -------
+    OptimalResult
+        Failures are data: the best solution found is returned with a status saying why; it
+        is never slower than the feedback law (``status = "fallback_feedback"`` then).
+    """
+    settings = read_settings(
+        problem, seed=seed, n_starts=n_starts, N_list=N_list, tol=tol, max_arcs=max_arcs,
+        h_max=h_max, h_search=h_search, check_doubling=check_doubling, verify_pmp=verify_pmp,
+        neighbours=neighbours, max_rounds=max_rounds, explore_margin=explore_margin,
+        field_samples=field_samples, field_starts=field_starts, processes=processes,
+    )  # fmt: skip
+    clock = Stopwatch()
+    starts = collect_starts(
+        problem, direct, feedback, settings, executor_for(settings.processes), clock
+    )
+    search = _search_settings(settings, starts)
+    with clock("search"):
+        archive, notes = explore(problem, starts.starts, search, executor_for(settings.processes))
+    notes = starts.notes + notes
+    # Where the search forks, so do the checks (the same computations, so the same results).
+    checks = executor_for(min(settings.processes, search.width(len(starts.starts))))
+    polished = _polish_best(problem, direct, archive, starts, settings, checks, clock, notes)
+    local = archive.local_optima(polished.best)
+    answer = _answer(problem, polished, starts, notes)
+    pmp, tf_doubling = _final_checks(problem, answer, polished, local, settings, checks, clock)
+    return _result(problem, answer, polished, starts, local, pmp, tf_doubling, clock, notes)
+
+
+def _search_settings(settings: RefineSettings, starts: Starts) -> SearchSettings:
+    rounds = settings.max_rounds
+    return SearchSettings(
+        seed=settings.seed, n_starts=settings.n_starts, max_arcs=settings.max_arcs,
+        max_rounds=(0 if starts.from_field else 3) if rounds is None else rounds,
+        explore_margin=settings.explore_margin, neighbours=settings.neighbours,
+        h_max=settings.h_max, h_search=settings.h_search,
+    )  # fmt: skip
+
+
+@dataclass
+class _Polished:
+    """The best optimum polished: the last attempt's solutions and checks."""
+
+    sto: SwitchingTimeSolution | None = None
+    ind: IndirectSolution | None = None
+    traj: OptimalTrajectory | None = None
+    second: dict[str, Any] = field(
+        default_factory=lambda: {"verdict": "not_run", "min_eigenvalue": math.nan}
+    )
+    best: dict[str, Any] | None = None  # the archive's entry polished last
+
+
+def _polish_best(
+    problem: Problem,
+    direct: Any,
+    archive: Archive,
+    starts: Starts,
+    settings: RefineSettings,
+    checks: Executor,
+    clock: Stopwatch,
+    notes: list[str],
+) -> _Polished:
+    """Accurate switching times, indirect shooting (beside the second-order Hessian), dense
+    samples and the second-order check of the best optimum; where ``lam4`` has the wrong sign
+    inside an arc, an opposite arc is inserted and the new best polished (3 attempts)."""
+    out = _Polished()
+    for _attempt in range(3):
+        out.best = best = archive.best()
+        if best is None:
+            break
+        with clock("switching_time"):
+            out.sto = sto = solve_switching_times(
+                problem, best["arc_controls"], best["durations"], h_max=settings.h_max,
+                h_search=settings.h_search, tol=settings.tol, nu=best["nu"],
+            )  # fmt: skip
+        if not sto.success:
+            notes.append(f"accurate switching-time solve failed: {sto.message}")
+            break
+        with clock("indirect"):
+            lam0_guess, _ = costate_from_multiplier(problem, sto)
+            shoot = partial(_shoot, problem, sto, lam0_guess, direct, starts, settings, notes)
+            out.ind, hessian = checks.side_by_side(shoot, partial(_hessian, problem, sto))
+        with clock("second_order"):
+            lam0 = out.ind.lam0 if out.ind.success else lam0_guess
+            out.traj = traj = dense_trajectory(
+                problem, sto.arc_controls, sto.durations, lam0, h_max=settings.h_max
+            )
+            out.second = second_order_check(problem, sto, traj, hessian=hessian)
+        if out.second["verdict"] != "not_extremal":
+            break
+        fix = repair(traj)
+        if fix is None:
+            break
+        with clock("search"):
+            before = len(archive.optima)
+            task = StartSolver(problem, settings.h_max, settings.h_search)
+            with Serial().pool(task, 1) as run:
+                archive.solve([("repair", *fix)], run)
+        notes.append("lam4 had the wrong sign inside an arc: an opposite arc was inserted")
+        new_best = archive.best()
+        if len(archive.optima) == before or new_best is None or new_best["tf"] >= sto.tf - 1e-9:
+            break
+    return out
+
+
+def _shoot(
+    problem: Problem,
+    sto: SwitchingTimeSolution,
+    lam0_guess: np.ndarray,
+    direct: Any,
+    starts: Starts,
+    settings: RefineSettings,
+    notes: list[str],
+) -> IndirectSolution:
+    """Indirect shooting from the switching-time costate, else from the direct solution's."""
+    ind = shoot_indirect(
+        problem, sto.arc_controls, sto.switch_times, sto.tf, lam0_guess, sto.nu,
+        h_max=settings.h_max, steps=sto.steps,
+    )  # fmt: skip
+    structure = starts.structure
+    if not ind.success and direct is not None and structure is not None:
+        # Second initialisation: the direct solution's multiplier costates (same structure
+        # only), with nu from its terminal multiplier.
+        lam_d = np.asarray(getattr(direct, "lam_nodes", np.zeros((0, 0))), dtype=float)
+        nu_d = np.asarray(getattr(direct, "nu", sto.nu), dtype=float).reshape(-1)
+        if structure.arc_controls == sto.arc_controls and lam_d.size and nu_d.size == sto.nu.size:
+            retry = shoot_indirect(
+                problem, sto.arc_controls, sto.switch_times, sto.tf, lam_d[0], nu_d,
+                h_max=settings.h_max, steps=sto.steps,
+            )  # fmt: skip
+            notes.append(f"indirect from the switching-time costate failed ({ind.status}); "
+                         f"from the direct costates: {retry.status}")  # fmt: skip
+            if retry.success:
+                ind = retry
+    return ind
+
+
+def _hessian(problem: Problem, sto: SwitchingTimeSolution) -> np.ndarray:
+    """The second-order check's Hessian: its costliest part, and it needs no costate."""
+    return sto_hessian(problem, list(sto.arc_controls), sto.durations, sto.nu, sto.steps, STAGES)
+
+
+@dataclass
+class _Answer:
+    """The solution returned and its status."""
+
+    tf: float
+    controls: tuple[float, ...]
+    switches: np.ndarray
+    lam0: np.ndarray
+    nu: np.ndarray
+    traj: OptimalTrajectory | None
+    status: str
+    success: bool
+
+
+def _answer(problem: Problem, p: _Polished, starts: Starts, notes: list[str]) -> _Answer:
+    """The indirect solution where it converged (else the switching-time one), its status, and
+    the feedback law's arcs instead should the refinement be slower than they are."""
+    nx = int(problem.model.nx)
+    sto, ind = p.sto, p.ind
+    if sto is None or not sto.success:
+        out = _Answer(math.nan, (), np.zeros(0), np.full(nx, math.nan), np.zeros(0), p.traj,
+                      "failed", False)  # fmt: skip
+    elif ind is not None and ind.success:
+        verdict = p.second["verdict"]
+        status = "optimal" if verdict == "strict_local_minimum" else "extremal"
+        out = _Answer(ind.tf, sto.arc_controls, ind.switch_times, ind.lam0, ind.nu, p.traj,
+                      status, True)  # fmt: skip
+    else:
+        lam0 = costate_from_multiplier(problem, sto)[0]
+        out = _Answer(sto.tf, sto.arc_controls, sto.switch_times, lam0, sto.nu, p.traj,
+                      "unverified", False)  # fmt: skip
+        notes.append(f"indirect shooting: {ind.message if ind else 'not run'}")
+    fb, tf_fb = starts.feedback, starts.tf_feedback
+    if fb is not None and math.isfinite(tf_fb) and not (out.tf <= tf_fb + 1e-9):
+        notes.append(
+            f"no refinement beat the feedback law (best {out.tf:.6g} s vs {tf_fb:.6g} s): "
+            "returning the feedback arcs"
+        )
+        out = _Answer(tf_fb, fb.arc_controls, fb.switch_times, np.full(nx, math.nan),
+                      np.zeros(0), None, "fallback_feedback", False)  # fmt: skip
+    return out
+
+
+def _final_checks(
+    problem: Problem,
+    a: _Answer,
+    p: _Polished,
+    local: tuple[dict[str, Any], ...],
+    settings: RefineSettings,
+    checks: Executor,
+    clock: Stopwatch,
+) -> tuple[PMPReport | None, float]:
+    """The PMP verification of the answer beside the doubling check of the switching-time
+    solution (``|tf(h_max / 2) - tf|``, Newton from the accurate solution: the search grid's
+    Hessian suffices for a chord step that small)."""
+    sto = p.sto
+
+    def pmp_check() -> PMPReport | None:
+        if not (settings.verify_pmp and a.controls):
+            return None
+        with clock("pmp"):
+            view = OptimalResult(
+                a.tf, tuple(a.controls), np.asarray(a.switches), a.lam0, a.nu, a.traj, None,
+                p.second, local, clock.times, a.status, a.success, "",
+            )  # fmt: skip
+            return verify(problem, view, tol=1e-8)
+
+    def doubling() -> float:
+        assert sto is not None
+        fine2 = solve_switching_times(
+            problem, sto.arc_controls, sto.durations, h_max=settings.h_max / 2,
+            h_search=settings.h_search, tol=settings.tol, nu=sto.nu,
+        )  # fmt: skip
+        return abs(fine2.tf - sto.tf) if fine2.success else math.nan
+
+    if not (settings.check_doubling and sto is not None and sto.success):
+        return pmp_check(), math.nan
+    beside = checks if settings.verify_pmp and a.controls else Serial()
+    both: tuple[PMPReport | None, tuple[float, float]] = beside.side_by_side(
+        pmp_check, partial(timed, doubling)
+    )
+    pmp, (tf_doubling, seconds) = both
+    clock.add("doubling", seconds)
+    return pmp, tf_doubling
+
+
+def _result(
+    problem: Problem,
+    a: _Answer,
+    p: _Polished,
+    starts: Starts,
+    local: tuple[dict[str, Any], ...],
+    pmp: PMPReport | None,
+    tf_doubling: float,
+    clock: Stopwatch,
+    notes: list[str],
+) -> OptimalResult:
+    msg = (
+        f"{a.status}: tf = {a.tf:.12g} s, structure {signature(a.controls)} "
+        f"({len(a.controls)} arcs), second order {p.second.get('verdict')}, "
+        f"{len(local)} local optim{'um' if len(local) == 1 else 'a'} found"
+    )
+    if notes:
+        msg += "; " + "; ".join(notes)
+    return OptimalResult(
+        tf=float(a.tf),
+        arc_controls=tuple(float(c) for c in a.controls),
+        switch_times=np.asarray(a.switches, dtype=float),
+        lam0=np.asarray(a.lam0, dtype=float),
+        nu=np.asarray(a.nu, dtype=float),
+        trajectory=a.traj,
+        pmp=pmp,
+        second_order=p.second,
+        local_optima=local,
+        stage_times=dict(clock.times),
+        status=a.status,
+        success=a.success,
+        message=msg,
+        sto=p.sto,
+        indirect=p.ind,
+        tf_switching_time=p.sto.tf if p.sto is not None else math.nan,
+        tf_indirect=p.ind.tf if p.ind is not None else math.nan,
+        tf_doubling_change=tf_doubling,
+        tf_feedback=starts.tf_feedback,
+        tf_direct=starts.tf_direct,
+        structure=starts.structure,
+        problem=problem,
+    )

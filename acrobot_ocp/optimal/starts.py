@@ -1,0 +1,156 @@
+"""The starts of the optimal search, gathered from the other stages of the pipeline.
+
+This is the one place where the optimal chain reaches the other solvers: the feedback law's
+trajectory (simulated when not given) and its arcs, the structures of direct solutions
+(solved here on extra grids when asked), the earliest distinct extremals of a sampled field
+and, without any of them, the two one-switch structures. The search itself
+(:mod:`~acrobot_ocp.optimal.search`) takes the starts as data.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+from ..extremals import sample_field
+from ..ocp import solve_min_time
+from ..parallel import Executor
+from ..problem import Problem
+from ..simulate import simulate
+from ..structure import SwitchingStructure, detect_structure, structure_from_trajectory
+from ..terminal import terminal_constraint
+from .search import Start
+from .timing import Stopwatch
+
+if TYPE_CHECKING:
+    from .chain import RefineSettings
+
+__all__ = ["FIELD_HORIZON", "Starts", "collect_starts"]
+
+#: Horizon of the field of extremals, in units of the better known ``tf`` (feedback, direct).
+FIELD_HORIZON = 1.05
+
+
+@dataclass
+class Starts:
+    """The starts of the search and what they came from.
+
+    Attributes
+    ----------
+    starts : list of (label, arc controls, arc durations)
+        In order: feedback, direct solutions, extremals (or the two default structures).
+    feedback : SwitchingStructure or None
+        The feedback law's arcs (the result is never slower than they are).
+    tf_feedback, tf_direct : float
+        Their final times (``nan`` when unknown or not reached).
+    structure : SwitchingStructure or None
+        The structure of the given direct solution.
+    from_field : bool
+        Whether the field of extremals gave starts.
+    notes : list of str
+        What was unusable, and why.
+    """
+
+    starts: list[Start] = field(default_factory=list)
+    feedback: SwitchingStructure | None = None
+    tf_feedback: float = math.nan
+    structure: SwitchingStructure | None = None
+    tf_direct: float = math.nan
+    from_field: bool = False
+    notes: list[str] = field(default_factory=list)
+
+
+def collect_starts(
+    problem: Problem,
+    direct: Any,
+    feedback: Any,
+    settings: RefineSettings,
+    executor: Executor,
+    clock: Stopwatch,
+) -> Starts:
+    """Gather the starts (see :func:`~acrobot_ocp.optimal.refine` for ``direct``, ``feedback``
+    and the settings); the field of extremals runs on ``executor``."""
+    out = Starts()
+    if feedback is None and hasattr(problem.model, "params"):
+        with clock("feedback"):
+            feedback = simulate(problem)
+    with clock("structure"):
+        if feedback is not None:
+            _feedback_start(problem, feedback, out)
+        directs = [direct] if direct is not None else []
+    if settings.N_list:
+        with clock("direct"):
+            for N in settings.N_list:
+                directs.append(solve_min_time(problem, guess=feedback, N=int(N)))
+    with clock("structure"):
+        _direct_starts(problem, directs, out)
+    if (
+        settings.field_samples
+        and settings.field_starts
+        and terminal_constraint(problem.model, problem.eps)[1] == 1
+    ):
+        with clock("field"):
+            _field_starts(problem, settings, executor, out)
+    with clock("structure"):
+        if not out.starts:
+            # No guess at all (e.g. the double integrator alone): both one-switch structures.
+            beta = float(problem.beta)
+            out.starts = [
+                ("default +-", [beta, -beta], [1.0, 1.0]),
+                ("default -+", [-beta, beta], [1.0, 1.0]),
+            ]
+    return out
+
+
+def _feedback_start(problem: Problem, feedback: Any, out: Starts) -> None:
+    try:
+        out.feedback = fb = structure_from_trajectory(feedback, problem)
+        # Only a trajectory that reached the surface bounds the optimum (tf is nan else);
+        # its arcs are a start of the search either way.
+        tf_given = float(getattr(feedback, "tf", fb.tf))
+        out.tf_feedback = tf_given if math.isfinite(tf_given) else math.nan
+        if fb.n_arcs and fb.tf > 0.0:
+            out.starts.append(("feedback", list(fb.arc_controls), list(fb.durations)))
+    except ValueError as exc:
+        out.notes.append(f"feedback arcs unusable: {exc}")
+
+
+def _direct_starts(problem: Problem, directs: list[Any], out: Starts) -> None:
+    for k, res in enumerate(directs):
+        try:
+            st = detect_structure(res, beta=problem.beta)
+        except ValueError as exc:
+            out.notes.append(f"direct #{k}: {exc}")
+            continue
+        if k == 0:
+            out.structure = st
+            out.tf_direct = float(res.tf) if getattr(res, "success", True) else math.nan
+        if st.status in ("singular_candidate", "chattering"):
+            out.notes.append(f"direct N={len(res.u)}: {st.status}")
+        out.starts.append((f"direct N={len(res.u)}", list(st.arc_controls), list(st.durations)))
+
+
+def _field_starts(
+    problem: Problem, settings: RefineSettings, executor: Executor, out: Starts
+) -> None:
+    """The earliest distinct extremals of a field sampled up to ``FIELD_HORIZON`` times the
+    better known final time."""
+    known = (t for t in (out.tf_feedback, out.tf_direct) if math.isfinite(t))
+    reference = min(known, default=math.nan)
+    if not math.isfinite(reference):
+        out.notes.append(
+            "no field of extremals: neither the feedback law nor the direct "
+            "solution gives a time to bound it"
+        )
+        return
+    extremals = sample_field(
+        problem, t_max=FIELD_HORIZON * reference, samples=settings.field_samples,
+        seed=settings.seed, executor=executor,
+    )  # fmt: skip
+    used = extremals.starts(settings.field_starts)
+    for j, (t_hit, u, d) in enumerate(used):
+        out.starts.append((f"extremal #{j} (reaches g = 0 at {t_hit:.4f} s)", u, d))
+    if not extremals.reached:
+        out.notes.append(extremals.message)
+    out.from_field = bool(used)
