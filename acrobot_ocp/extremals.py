@@ -232,8 +232,8 @@ def sample_field(
     lam0 /= np.linalg.norm(lam0, axis=1, keepdims=True)
     b = np.asarray(model.b, dtype=float).reshape(-1)
     # Directions with H(0) = lam^T (f + b u) > 0 are never optimal (H = -1 along a time-optimal
-    # extremal), yet they are kept as starts: without them (4096 drawn, about half kept) the
-    # best optimum of 2 of the 23 suite cases was no longer reached from the earliest four.
+    # extremal), yet they are kept as starts: the earliest extremals of the others can miss
+    # the best optimum's basin, which a direction with H(0) > 0 reaches.
     M = lam0.shape[0]
     u0 = -beta * np.sign(lam0 @ b)
     if g0 == 0.0:

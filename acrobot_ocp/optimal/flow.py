@@ -71,7 +71,8 @@ def compiled_step(model: ControlAffineModel, costate: bool, stages: int) -> ca.F
     """The step ``(x, h, u) -> x(h)`` compiled to C with the derivatives the chain uses.
 
     First derivatives always, and for the state also forward-over-adjoint (the Hessian of the
-    switching-time problem); compiled, they run 2.5-5x faster than CasADi's virtual machine.
+    switching-time problem); compiled, they run several times faster than CasADi's virtual
+    machine.
     """
     sx = _step_sx(model, costate, stages)
     derivatives = [sx.forward(1), sx.reverse(1)]

@@ -230,10 +230,9 @@ def neighbours(
     order).
 
     Two arcs fewer is not a move: dropping an interior arc of an optimum, its neighbours merged,
-    removes two reversals of substantial arcs (the shortest was 0.59 to 1.11 times the mean
-    arc) and leaves the trajectory far from the surface. On the 23 cases of ``problems/`` that
-    move failed 28 of 32 solves; the 4 optima it found were 5 to 122 % slower than the best of
-    their case, and none was explored further. It cost 22 % of the search time."""
+    removes two reversals of substantial arcs (an optimum has no short interior arc) and
+    leaves the trajectory far from the surface; such starts mostly fail, and the optima they
+    reach are far slower than the best."""
     u = [float(c) for c in controls]
     d = [float(x) for x in durations]
     m = len(u)

@@ -299,9 +299,9 @@ def solve_switching_times(
     max_failures : int
         Give up after this many rounds (in total) IPOPT did not solve -- infeasible in the box,
         or out of iterations -- without halving the smallest constraint violation ``max |g|``
-        seen so far (at the start or after an unsolved round). Such walks were a third of
-        the search time on the 23 cases of ``problems/``; a limit of 2 lost a case's best
-        optimum on 1 of the first 37 points of ``sweeps/gap_map_400.toml``, 3 did not.
+        seen so far (at the start or after an unsolved round): such walks of the box rarely
+        end at a solution and cost much of the search's time, while a limit of 2 can stop
+        a walk that would have reached a case's best optimum.
     nu : sequence of float, shape (ng,), optional
         Multiplier of a KKT point close to ``durations`` (an earlier search's, or a polished
         solution's): the search is skipped and only the Newton polish runs from there, with
