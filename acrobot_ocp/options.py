@@ -5,7 +5,9 @@ A problem file may hold a ``[feedback]``, a ``[direct]`` and an ``[optimal]`` ta
 :class:`FeedbackOptions`, :class:`DirectOptions` and :class:`RefineOptions`: a type, a default
 (the one the method uses when the key is absent), a valid range and a description with units.
 The allowed keys of a problem file (:data:`acrobot_ocp.problem.SETTINGS_KEYS`) are derived from
-these fields, so the list of keys cannot drift from what the methods read.
+these fields, so the list of keys cannot drift from what the methods read. A few fields are
+arguments of a method only (how many processes, step bounds, which checks run): they are
+validated the same way but are not keys of a table (see :class:`RefineOptions`).
 
 Every value is checked when the options are built, and an error is one line that names the
 source and the key::
@@ -123,8 +125,9 @@ class Rule:
         bound = ""
         if self.low is not None:
             bound = f" {'>' if self.strict else '>='} {self.low:g}"
+        positive = self.kind == "int" and self.low == 0.0 and self.strict
         text = {
-            "int": f"an integer{bound}",
+            "int": "a positive integer" if positive else f"an integer{bound}",
             "float": f"a {'finite ' if self.finite else ''}number{bound}",
             "bool": "true or false",
             "choice": "one of " + ", ".join(repr(c) for c in self.choices),
@@ -175,8 +178,13 @@ class Rule:
 
 
 def _option(default: Any, rule: Rule) -> Any:
-    """A dataclass field with its rule in the metadata."""
-    return field(default=default, metadata={"rule": rule})
+    """A dataclass field with its rule in the metadata: a key of the settings table."""
+    return field(default=default, metadata={"rule": rule, "table": True})
+
+
+def _argument(default: Any, rule: Rule) -> Any:
+    """A field that only a method's argument sets (validated, but not a key of the table)."""
+    return field(default=default, metadata={"rule": rule, "table": False})
 
 
 def _rule(f: Any) -> Rule:
@@ -210,8 +218,8 @@ class _Options:
 
     @classmethod
     def keys(cls) -> frozenset[str]:
-        """The keys of the table: the field names."""
-        return frozenset(f.name for f in fields(cls))
+        """The keys of the table: the field names, less those only an argument sets."""
+        return frozenset(f.name for f in fields(cls) if f.metadata["table"])
 
     @classmethod
     def from_table(cls: type[_O], table: Mapping[str, Any] | None, *, source: str = "") -> _O:
@@ -253,7 +261,7 @@ class _Options:
         names ``source`` and the argument (``"solve_min_time: N must be an integer >= 2, got
         2.5"``).
         """
-        unknown = sorted(set(given) - self.keys())
+        unknown = sorted(set(given) - {f.name for f in fields(self)})
         if unknown:
             raise ValueError(f"{_prefix(source)}unknown option(s) {unknown}")
         changes = {
@@ -262,7 +270,7 @@ class _Options:
         return replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain JSON data: tuples as lists, an infinite bound as the string ``"inf"``."""
+        """Plain JSON data of every field: tuples as lists, an infinite bound as ``"inf"``."""
 
         def plain(value: Any) -> Any:
             if isinstance(value, tuple):
@@ -404,6 +412,18 @@ class RefineOptions(_Options):
         Extremals sampled from ``z0`` (0: no field); >= 0.
     field_starts : int
         The earliest distinct sampled extremals used as starts; >= 0.
+    processes : int or None
+        Forked processes of the search, the field and the checks; > 0. ``None``:
+        :func:`~acrobot_ocp.parallel.default_processes`. An argument only.
+    h_max, h_search : float
+        Step bounds of the accurate and of the search integrations, s; > 0. Arguments only
+        (the defaults are ``H_FINE`` and ``H_COARSE`` of :mod:`acrobot_ocp.optimal.flow`).
+    check_doubling : bool
+        Re-solve with halved steps and report the change of ``tf``. An argument only.
+    verify_pmp : bool
+        Verify the result against Pontryagin's conditions. An argument only.
+    neighbours : bool
+        Try the structures with one arc more or fewer and with two more. An argument only.
     """
 
     table: ClassVar[str] = "optimal"
@@ -417,6 +437,13 @@ class RefineOptions(_Options):
     explore_margin: float = _option(0.0, Rule("float", low=0.0))
     field_samples: int = _option(2048, Rule("int", low=0))
     field_starts: int = _option(4, Rule("int", low=0))
+    # Arguments of refine only: the defaults of its signature.
+    processes: int | None = _argument(None, Rule("int", low=0, strict=True, optional=True))
+    h_max: float = _argument(0.005, _POSITIVE)
+    h_search: float = _argument(0.03, _POSITIVE)
+    check_doubling: bool = _argument(True, Rule("bool"))
+    verify_pmp: bool = _argument(True, Rule("bool"))
+    neighbours: bool = _argument(True, Rule("bool"))
 
 
 #: The options class of each settings table, keyed by the table's name.

@@ -20,7 +20,7 @@ This module is ``acrobot_ocp.simulation``; the package exports its function
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -31,51 +31,33 @@ from .balance import LQRBalance, LQRDesign, coast_and_balance
 from .dynamics import Acrobot
 from .feedback import EnergyLaw, GlobalEnergyLaw, ReducedEnergyLaw, on_B, switching_rate
 from .hybrid import Run, refine_root
+from .options import FeedbackOptions
 from .problem import Problem
 from .trajectory import STATUS, Arc, Event, Trajectory, constant_sol
 
 __all__ = ["Arc", "Event", "Trajectory", "simulate"]
 
 
-def _option(
-    name: str, given: Any, settings: Mapping[str, Any], default: Any, convert: Callable = float
-) -> Any:
-    """A keyword argument, else the ``[feedback]`` setting, else the default, converted."""
-    value = given if given is not None else settings.get(name, default)
-    try:
-        return convert(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"simulate option {name!r} has an invalid value {value!r}") from None
-
-
-def _resolve_law(law: EnergyLaw | str | None, settings: Mapping[str, Any]) -> EnergyLaw:
-    """The energy law object from an object, a name or the settings."""
+def _resolve_law(law: EnergyLaw | str | None, opts: FeedbackOptions) -> EnergyLaw:
+    """The energy law object from an object, a name or the ``[feedback]`` options."""
     if isinstance(law, (GlobalEnergyLaw, ReducedEnergyLaw)):
         return law
-    name = law if law is not None else settings.get("law", "global")
+    name = law if law is not None else opts.law
     if name == "global":
-        return GlobalEnergyLaw(
-            on_B_tol=_option("on_B_tol", None, settings, 1e-6),
-            kick_duration=_option("kick_duration", None, settings, 0.1),
-        )
+        return GlobalEnergyLaw(on_B_tol=opts.on_B_tol, kick_duration=opts.kick_duration)
     if name == "reduced":
         return ReducedEnergyLaw()
     raise ValueError(f"unknown energy law {name!r}; use 'global', 'reduced' or a law object")
 
 
-def _resolve_balance(
-    balance: bool | LQRBalance | None, settings: Mapping[str, Any]
-) -> LQRBalance | None:
-    """The balance options from an object, a flag or the settings (``None``: no balance)."""
+def _resolve_balance(balance: bool | LQRBalance | None, opts: FeedbackOptions) -> LQRBalance | None:
+    """The balance options from an object, a flag or the ``[feedback]`` options (``None``: no
+    balance)."""
     if isinstance(balance, LQRBalance):
         return balance
-    flag = settings.get("balance", False) if balance is None else balance
-    if not isinstance(flag, bool):
-        raise ValueError(f"balance must be true or false, got {flag!r}")
-    if not flag:
+    if not opts.merged(source="simulate", balance=balance).balance:
         return None
-    kwargs = {k: settings[k] for k in ("Q", "R", "catch_level", "hold_time") if k in settings}
-    return LQRBalance(**kwargs)
+    return LQRBalance(Q=opts.Q, R=opts.R, catch_level=opts.catch_level, hold_time=opts.hold_time)
 
 
 def simulate(
@@ -145,22 +127,16 @@ def simulate(
         raise ValueError(
             f"simulate needs an Acrobot model (energy, chi), got {type(model).__name__}"
         )
-    settings = problem.section("feedback")
-    energy_law = _resolve_law(law, settings)
-    lqr_opts = _resolve_balance(balance, settings)
-    rtol_v = _option("rtol", rtol, settings, 1e-12)
-    atol_v = _option("atol", atol, settings, 1e-12)
+    table = problem.options("feedback")
+    energy_law = _resolve_law(law, table)
+    lqr_opts = _resolve_balance(balance, table)
+    opts = table.merged(
+        source="simulate", max_time=max_time, max_switches=max_switches, rtol=rtol, atol=atol,
+        max_step=max_step,
+    )  # fmt: skip
+    rtol_v, atol_v, max_step_v, max_sw = opts.rtol, opts.atol, opts.max_step, opts.max_switches
     # The coast until the LQR catch can take minutes, hence a larger default.
-    max_time_v = _option("max_time", max_time, settings, 300.0 if lqr_opts else 100.0)
-    max_step_v = _option("max_step", max_step, settings, math.inf)
-    max_sw = _option("max_switches", max_switches, settings, 10000, int)
-    for name, v in (("rtol", rtol_v), ("atol", atol_v), ("max_time", max_time_v)):
-        if not (math.isfinite(v) and v > 0.0):
-            raise ValueError(f"simulate option {name!r} must be positive and finite, got {v!r}")
-    if not max_step_v > 0.0:
-        raise ValueError(f"simulate option 'max_step' must be positive, got {max_step_v!r}")
-    if max_sw < 0:
-        raise ValueError(f"simulate option 'max_switches' must be >= 0, got {max_sw!r}")
+    max_time_v = opts.time_limit(balance=lqr_opts is not None)
     if rhs not in ("scalar", "numpy"):
         raise ValueError(f"rhs must be 'scalar' or 'numpy', got {rhs!r}")
 

@@ -18,12 +18,18 @@ represent. :func:`structure_from_trajectory` gives the arcs of a feedback trajec
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-__all__ = ["SwitchingStructure", "detect_structure", "structure_from_trajectory"]
+__all__ = ["SwitchingStructure", "detect_structure", "signature", "structure_from_trajectory"]
+
+
+def signature(controls: Sequence[float]) -> str:
+    """The signs of the arc controls as a string, e.g. ``"+-+"`` (a structure's name)."""
+    return "".join("+" if u > 0 else "-" for u in controls)
 
 
 @dataclass(frozen=True)
@@ -97,8 +103,8 @@ class SwitchingStructure:
 
     @property
     def signature(self) -> str:
-        """The sign pattern, e.g. ``"+-+"``."""
-        return "".join("+" if u > 0 else "-" for u in self.arc_controls)
+        """The sign pattern, e.g. ``"+-+"`` (see :func:`signature`)."""
+        return signature(self.arc_controls)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data for JSON, with the signature."""

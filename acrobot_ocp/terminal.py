@@ -10,11 +10,12 @@ conditions); they are built once per model and ``eps``.
 from __future__ import annotations
 
 import casadi as ca
+import numpy as np
 
 from .caching import model_cache
 from .dynamics import ControlAffineModel
 
-__all__ = ["terminal_constraint", "terminal_derivatives"]
+__all__ = ["terminal_constraint", "terminal_derivatives", "terminal_jacobian"]
 
 
 def terminal_constraint(model: ControlAffineModel, eps: float) -> tuple[ca.Function, int]:
@@ -33,3 +34,13 @@ def terminal_derivatives(model: ControlAffineModel, eps: float) -> tuple[ca.Func
         ca.Function("g_G", [z], [g, ca.jacobian(g, z)]),
         ca.Function("g_W", [z, nu], [ca.hessian(ca.dot(nu, g), z)[0]]),
     )
+
+
+def terminal_jacobian(
+    model: ControlAffineModel, eps: float, z: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``g(z)``, shape ``(ng,)``, and ``dg/dz``, shape ``(ng, nx)``, at one state ``z``."""
+    g_G, _ = terminal_derivatives(model, float(eps))
+    g_val, G = g_G(z)
+    nx = int(model.nx)
+    return np.array(g_val, dtype=float).reshape(-1), np.array(G, dtype=float).reshape(-1, nx)

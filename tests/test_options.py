@@ -68,6 +68,16 @@ GOOD = {
     },
 }
 
+#: The fields of RefineOptions that only an argument of refine sets, with a valid value.
+ARGUMENTS = {
+    "processes": 1,
+    "h_max": 0.01,
+    "h_search": 0.05,
+    "check_doubling": False,
+    "verify_pmp": False,
+    "neighbours": False,
+}
+
 #: Bad values of each key: wrong type, not an integer, out of range, non-finite.
 BAD = [
     ("direct", "N", 50.7),
@@ -280,10 +290,13 @@ def test_every_field_is_documented_with_its_range(cls):
 
 # ---------------------------------------------------------------------------- derived keys
 def test_settings_keys_are_the_dataclass_fields():
+    """The keys of a table are the fields of its class, less those only an argument sets."""
     assert set(SETTINGS_KEYS) == set(OPTIONS) == {"feedback", "direct", "optimal"}
     for table, cls in OPTIONS.items():
         assert cls.table == table
-        assert SETTINGS_KEYS[table] == frozenset(f.name for f in fields(cls))
+        only_arguments = set(ARGUMENTS) if cls is RefineOptions else set()
+        assert SETTINGS_KEYS[table] == frozenset(GOOD[table]) == cls.keys()
+        assert {f.name for f in fields(cls)} == set(GOOD[table]) | only_arguments
     assert settings_keys() == SETTINGS_KEYS
     with pytest.raises(ValueError, match=r"unknown settings table 'ipopt'"):
         options_class("ipopt")
@@ -292,7 +305,7 @@ def test_settings_keys_are_the_dataclass_fields():
 @pytest.mark.parametrize("cls", CLASSES)
 def test_to_dict_is_strict_json(cls):
     data = cls.from_table(GOOD[cls.table]).to_dict()
-    assert set(data) == cls.keys()
+    assert set(data) == {f.name for f in fields(cls)}
     assert json.loads(json.dumps(data, allow_nan=False)) == data
     assert json.dumps(cls().to_dict(), allow_nan=False)
 
@@ -331,3 +344,119 @@ def test_direct_defaults_are_the_solvers():
     assert res.N == d.N
     assert res.stats["method"] == repr(RK4(substeps=d.substeps))
     assert res.stats["tf_max"] == 4.0 and d.tf_max is None
+
+
+# ------------------------------------------------- the options of refine and solve_min_time
+def _below() -> Problem:
+    return Problem(make_acrobot(), [math.pi, 0, 0, 0], beta=4.0)
+
+
+def test_argument_only_options_are_not_table_keys():
+    """refine's processes, step bounds and switches are validated but not problem-file keys."""
+    opts = RefineOptions().merged(source="refine", **ARGUMENTS)
+    assert all(getattr(opts, k) == v for k, v in ARGUMENTS.items())
+    for key, value in ARGUMENTS.items():
+        assert getattr(RefineOptions(), key) != value, key
+        with pytest.raises(ValueError, match=rf"^f: unknown key\(s\) \['{key}'\] in \[optimal\]"):
+            RefineOptions.from_table({key: value}, source="f")
+
+
+def test_refine_step_defaults_are_its_signature():
+    import inspect
+
+    from acrobot_ocp.optimal.flow import H_COARSE, H_FINE
+
+    d = RefineOptions()
+    assert (d.h_max, d.h_search) == (H_FINE, H_COARSE)
+    params = inspect.signature(refine).parameters
+    for key in ("h_max", "h_search", "check_doubling", "verify_pmp", "neighbours"):
+        assert params[key].default == getattr(d, key), key
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "pattern"),
+    [
+        ({"n_starts": -1}, r"n_starts must be an integer >= 0, got -1"),
+        ({"seed": 1.5}, r"seed must be an integer >= 0, got 1\.5"),
+        ({"N_list": [100, 1]}, r"N_list must be a list of integers >= 2"),
+        ({"tol": "1e-9"}, r"tol must be a finite number > 0, got '1e-9'"),
+        ({"max_rounds": 2.5}, r"max_rounds must be an integer >= 0"),
+        ({"processes": 0}, r"processes must be a positive integer, got 0"),
+        ({"processes": True}, r"processes must be a positive integer, got True"),
+        ({"h_max": 0.0}, r"h_max must be a finite number > 0, got 0\.0"),
+        ({"check_doubling": 1}, r"check_doubling must be true or false, got 1"),
+        ({"field_starts": -2}, r"field_starts must be an integer >= 0, got -2"),
+    ],
+)
+def test_refine_arguments_are_one_line_errors_naming_them(kwargs, pattern):
+    with pytest.raises(ValueError, match=rf"^refine: {pattern}") as info:
+        refine(_below(), **kwargs)
+    _one_line_naming(info)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "pattern"),
+    [
+        ({"N": 2.5}, r"N must be an integer >= 2, got 2\.5"),
+        ({"N": "100"}, r"N must be an integer >= 2, got '100'"),
+        ({"tol": 0.0}, r"tol must be a finite number > 0, got 0\.0"),
+        ({"max_iter": 0}, r"max_iter must be an integer >= 1, got 0"),
+        ({"tf_max": math.inf}, r"tf_max must be a finite number > 0, got inf"),
+        ({"fallback": "no"}, r"fallback must be true or false, got 'no'"),
+    ],
+)
+def test_solve_min_time_arguments_are_one_line_errors_naming_them(kwargs, pattern):
+    problem = Problem(DoubleIntegrator(), np.array([1.0, 0.0]), beta=1.0)
+    with pytest.raises(ValueError, match=rf"^solve_min_time: {pattern}") as info:
+        solve_min_time(problem, tf_max=kwargs.pop("tf_max", 4.0), **kwargs)
+    _one_line_naming(info)
+
+
+def test_refine_settings_are_the_arguments_over_the_table():
+    from acrobot_ocp.optimal.chain import read_settings
+
+    problem = _below().replace(settings={"optimal": {"n_starts": 5, "N_list": [80]}})
+    s = read_settings(problem, n_starts=None, tol=1e-9, processes=1, verify_pmp=False)
+    assert (s.n_starts, s.N_list, s.tol, s.processes, s.verify_pmp) == (5, (80,), 1e-9, 1, False)
+    assert read_settings(problem).processes >= 1  # the default is resolved
+
+
+@pytest.mark.parametrize(
+    "problem",
+    [
+        Problem(make_acrobot(), [0.0, 0.0, 0.0, 0.0], beta=4.0, name="upright"),
+        Problem(DoubleIntegrator(), np.zeros(2), beta=1.0, name="origin"),
+    ],
+    ids=["surface", "point"],
+)
+@pytest.mark.parametrize("solver", ["solve_min_time", "refine"])
+def test_solvers_refuse_a_start_already_on_the_target(problem, solver):
+    run = {
+        "solve_min_time": lambda: solve_min_time(problem, tf_max=3.0),
+        "refine": lambda: refine(problem),
+    }
+    with pytest.raises(ValueError, match=rf"^{solver}: {problem.name}: z0 is already ") as info:
+        run[solver]()
+    _one_line_naming(info, "the target is reached at tf = 0")
+
+
+def test_simulate_keeps_its_above_surface_answer():
+    problem = Problem(make_acrobot(), [0.0, 0.0, 0.0, 0.0], beta=4.0)
+    assert problem.already_reached
+    traj = simulate(problem)
+    assert traj.reason == "above_surface" and traj.tf == 0.0
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "pattern"),
+    [
+        ({"max_switches": 10.5}, r"max_switches must be an integer >= 0, got 10\.5"),
+        ({"max_time": -1.0}, r"max_time must be a finite number > 0, got -1\.0"),
+        ({"balance": 1}, r"balance must be true or false, got 1"),
+        ({"max_step": math.nan}, r"max_step must be a number > 0, got nan"),
+    ],
+)
+def test_simulate_arguments_are_one_line_errors_naming_them(kwargs, pattern):
+    with pytest.raises(ValueError, match=rf"^simulate: {pattern}") as info:
+        simulate(_below(), **kwargs)
+    _one_line_naming(info)

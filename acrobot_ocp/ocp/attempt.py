@@ -17,52 +17,12 @@ from typing import Any
 
 import numpy as np
 
+from ..ipopt import ipopt_options
 from ..problem import Problem
 from .transcription import Method, _Built, build_nlp
 from .warmstart import Guess, constant_guess, guess_from, state_scale
 
 __all__ = ["Attempt", "Session", "ipopt_options"]
-
-
-def ipopt_options(
-    tol: float, max_iter: int, max_wall: float, *, warm: bool = False
-) -> tuple[tuple[str, Any], ...]:
-    """IPOPT options (sorted, hashable) of a cold start or of a warm primal-dual start."""
-    opts = {
-        "print_level": 0,
-        "sb": "yes",
-        "tol": tol,
-        "constr_viol_tol": tol,
-        "max_iter": max_iter,
-        "max_wall_time": max_wall,
-        # The result must lie inside |u| <= beta and tf <= tf_max, not in IPOPT's
-        # relaxed bounds.
-        "honor_original_bounds": "yes",
-        # Start near the warm start and stay there: a small monotone barrier (the
-        # adaptive rule and mu_init = 0.1 first push the iterate far into the interior,
-        # where the long-horizon shooting blows up), controls allowed to start on
-        # their bounds, and the filter's ceiling on the constraint violation
-        # (theta_max = theta_max_fact * max(1, theta_0)) at 1 so that steps cannot trade
-        # feasibility for a shorter horizon.
-        "mu_strategy": "monotone",
-        "mu_init": 1e-4,
-        "bound_push": 1e-6,
-        "bound_frac": 1e-6,
-        "theta_max_fact": 1.0,
-    }
-    if warm:
-        # Continue from a converged primal-dual point of a neighbouring problem: keep it
-        # (multipliers included) and start with a barrier as small as the previous end.
-        opts.update(
-            warm_start_init_point="yes",
-            warm_start_bound_push=1e-9,
-            warm_start_bound_frac=1e-9,
-            warm_start_mult_bound_push=1e-9,
-            warm_start_slack_bound_push=1e-9,
-            warm_start_slack_bound_frac=1e-9,
-            mu_init=1e-7,
-        )
-    return tuple(sorted(opts.items()))
 
 
 @dataclass(frozen=True)

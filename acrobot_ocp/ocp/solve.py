@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from ..options import DirectOptions
 from ..problem import Problem
 from .attempt import Attempt, Session, ipopt_options
 from .result import OCPResult
@@ -18,9 +18,6 @@ from .warmstart import Guess, feedback_guess
 
 __all__ = ["solve_min_time"]
 
-#: IPOPT options used unless a problem's ``[direct]`` table or the call overrides them.
-_DEFAULT_TOL = 1e-10
-_DEFAULT_MAX_ITER = 200
 #: Tolerance of the acceptance test on the unscaled constraints (continuity defects and the
 #: terminal constraint), independent of IPOPT's own scaled convergence test.
 _FEAS_TOL = 1e-9
@@ -28,59 +25,24 @@ _FEAS_TOL = 1e-9
 _MAX_WALL = 60.0
 
 
-@dataclass(frozen=True)
-class _Options:
-    """The settings of one solve, call arguments over the ``[direct]`` table."""
-
-    N: int
-    method: Method
-    tol: float
-    max_iter: int
-    fallback: bool
-    tf_max: float | None
-
-
-def _options(
-    problem: Problem,
-    N: int | None,
-    method: Method | None,
-    tf_max: float | None,
-    tol: float | None,
-    max_iter: int | None,
-    fallback: bool | None,
-) -> _Options:
-    """Resolve the call's arguments against the problem's ``[direct]`` table."""
-    settings = problem.section("direct")
-    N = int(N if N is not None else settings.get("N", 100))
-    if N < 2:
-        raise ValueError(f"N must be an integer >= 2, got {N}")
+def _options(problem: Problem, method: Method | None, **given: Any) -> tuple[DirectOptions, Method]:
+    """The call's arguments over the problem's ``[direct]`` options, and the integrator."""
+    opts = problem.options("direct").merged(source="solve_min_time", **given)
     if method is None:
-        integrator = str(settings.get("integrator", "rk4")).lower()
-        if integrator == "rk4":
-            method = RK4(substeps=int(settings.get("substeps", 4)))
-        elif integrator == "cvodes":
-            method = CVODES()
-        else:
-            raise ValueError(f"[direct] integrator must be 'rk4' or 'cvodes', got {integrator!r}")
+        method = RK4(substeps=opts.substeps) if opts.integrator == "rk4" else CVODES()
     if not isinstance(method, (RK4, CVODES)):
         raise ValueError(f"method must be RK4(...) or CVODES(...), got {method!r}")
-    tol = float(tol if tol is not None else settings.get("tol", _DEFAULT_TOL))
-    max_iter = int(
-        max_iter if max_iter is not None else settings.get("max_iter", _DEFAULT_MAX_ITER)
-    )
-    fallback = bool(fallback if fallback is not None else settings.get("fallback", True))
-    if tf_max is None and "tf_max" in settings:
-        tf_max = float(settings["tf_max"])
-    return _Options(N, method, tol, max_iter, fallback, tf_max)
+    return opts, method
 
 
-def _warm_start(problem: Problem, guess: Any, tf_max: float | None) -> tuple[Any, float]:
+def _warm_start(problem: Problem, guess: Any, opts: DirectOptions) -> tuple[Any, float]:
     """The warm-start source (the feedback trajectory by default) and the bound ``tf_max``.
 
     A feedback trajectory proves its own final time feasible, so it is the default bound; a
     direct solution passes on its own bound.
     """
-    if guess is None and problem.section("direct").get("warm_start", "feedback") == "feedback":
+    tf_max = opts.tf_max
+    if guess is None and opts.warm_start == "feedback":
         guess = feedback_guess(problem)
     if guess is not None and not isinstance(guess, (Guess, OCPResult)):
         if getattr(guess, "success", True) is False:
@@ -234,7 +196,8 @@ def solve_min_time(
     Raises
     ------
     ValueError
-        Invalid ``N``, ``tf_max``, or a guess without a positive final time.
+        One line: ``z0`` already on the target (the minimum time is 0), an invalid argument or
+        ``[direct]`` value (named), or a guess without a positive final time.
 
     Notes
     -----
@@ -261,12 +224,15 @@ def solve_min_time(
     costate at its right node), ``lam_0 = -`` the multiplier of ``z_0 = z0``,
     ``nu = T_ref lam_g[terminal]``.
     """
-    opts = _options(problem, N, method, tf_max, tol, max_iter, fallback)
-    guess, tf_max_v = _warm_start(problem, guess, opts.tf_max)
+    problem.require_unreached("solve_min_time")
+    opts, method_v = _options(
+        problem, method, N=N, tf_max=tf_max, tol=tol, max_iter=max_iter, fallback=fallback
+    )
+    guess, tf_max_v = _warm_start(problem, guess, opts)
     eps_key = None if terminal_in_eps(problem.model) else problem.eps
     start = time.perf_counter()
     session = Session(
-        problem, opts.N, opts.method, tf_max_v, guess,
+        problem, opts.N, method_v, tf_max_v, guess,
         ipopt_options(opts.tol, opts.max_iter, _MAX_WALL),
         ipopt_options(opts.tol, opts.max_iter, _MAX_WALL, warm=True),
         eps_key, feas_tol,

@@ -1,6 +1,6 @@
 """The optimal chain (:func:`refine`) as a sequence of named stages.
 
-1. settings (:func:`read_settings`: the arguments, else the ``[optimal]`` table);
+1. settings (:func:`read_settings`: the arguments over the ``[optimal]`` options);
 2. collect the starts (:func:`~acrobot_ocp.optimal.starts.collect_starts`);
 3. explore: the multi-start search into an archive of optima
    (:func:`~acrobot_ocp.optimal.search.explore`);
@@ -15,13 +15,14 @@ from __future__ import annotations
 
 import math
 import multiprocessing
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from functools import partial
 from typing import Any
 
 import numpy as np
 
+from ..options import RefineOptions
 from ..parallel import Executor, Serial, default_processes, executor_for
 from ..pmp import PMPReport, verify
 from ..problem import Problem
@@ -43,82 +44,26 @@ from .timing import Stopwatch, timed
 __all__ = ["RefineSettings", "read_settings", "refine"]
 
 
-@dataclass(frozen=True)
-class RefineSettings:
-    """Everything :func:`refine` is asked to do, validated (see its parameters)."""
-
-    seed: int = 0
-    n_starts: int = 2
-    N_list: tuple[int, ...] = ()
-    tol: float = 1e-12
-    max_arcs: int = 40
-    max_rounds: int | None = None
-    explore_margin: float = 0.0
-    field_samples: int = 2048
-    field_starts: int = 4
-    processes: int = 1
-    h_max: float = H_FINE
-    h_search: float = H_COARSE
-    check_doubling: bool = True
-    verify_pmp: bool = True
-    neighbours: bool = True
+#: The settings of :func:`refine`: its ``[optimal]`` options and its arguments.
+RefineSettings = RefineOptions
 
 
-def _count(name: str, value: Any, low: int) -> int:
-    if isinstance(value, bool) or not float(value).is_integer() or value < low:
-        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
-    return int(value)
-
-
-def read_settings(problem: Problem, **given: Any) -> RefineSettings:
+def read_settings(problem: Problem, **given: Any) -> RefineOptions:
     """The settings of :func:`refine`: each argument given (not ``None``), else the problem's
-    ``[optimal]`` table, else the default; validated.
+    ``[optimal]`` table, else the default, validated; ``processes`` resolved.
 
-    The table may set ``seed``, ``n_starts``, ``N_list``, ``tol``, ``max_arcs``,
-    ``max_rounds``, ``explore_margin``, ``field_samples`` and ``field_starts``; ``processes``
-    and the step bounds and switches are arguments only.
+    ``processes`` and the step bounds and switches are arguments only (see
+    :class:`~acrobot_ocp.options.RefineOptions`). An invalid value is a one-line
+    ``ValueError`` naming the argument (``"refine: n_starts must be an integer >= 0, got
+    -1"``).
     """
-    table: Mapping[str, Any] = problem.section("optimal")
-    defaults = RefineSettings()
-
-    def setting(key: str) -> Any:
-        value = given.get(key)
-        return value if value is not None else table.get(key, getattr(defaults, key))
-
-    seed, n_starts = int(setting("seed")), int(setting("n_starts"))
-    N_list, tol, max_arcs = (
-        tuple(setting("N_list")),
-        float(setting("tol")),
-        int(setting("max_arcs")),
-    )
-    rounds = setting("max_rounds")
-    if rounds is not None and (isinstance(rounds, bool) or not float(rounds).is_integer()):
-        raise ValueError(f"max_rounds must be an integer, got {rounds!r}")
-    max_rounds = None if rounds is None else int(rounds)
-    explore_margin = float(setting("explore_margin"))
-    field_samples = _count("field_samples", setting("field_samples"), 0)
-    field_starts = _count("field_starts", setting("field_starts"), 0)
-    processes = given.get("processes")
-    if processes is not None:
-        if isinstance(processes, bool) or not float(processes).is_integer() or processes < 1:
-            raise ValueError(f"processes must be a positive integer, got {processes!r}")
-        processes = int(processes)
-        if processes > 1 and "fork" not in multiprocessing.get_all_start_methods():
-            raise ValueError(f"processes > 1 needs the fork start method, got {processes}")
-    if n_starts < 0 or max_arcs < 1:
-        raise ValueError(f"n_starts must be >= 0 and max_arcs >= 1, got {n_starts}, {max_arcs}")
-    if (max_rounds or 0) < 0 or not (math.isfinite(explore_margin) and explore_margin >= 0.0):
-        raise ValueError(
-            f"max_rounds and explore_margin must be >= 0, got {max_rounds}, {explore_margin}"
-        )
-    switches = {k: given[k] for k in ("h_max", "h_search", "check_doubling", "verify_pmp",
-                                      "neighbours") if given.get(k) is not None}  # fmt: skip
-    return replace(
-        defaults, seed=seed, n_starts=n_starts, N_list=N_list, tol=tol, max_arcs=max_arcs,
-        max_rounds=max_rounds, explore_margin=explore_margin, field_samples=field_samples,
-        field_starts=field_starts,
-        processes=processes if processes is not None else default_processes(), **switches,
-    )  # fmt: skip
+    settings = problem.options("optimal").merged(source="refine", **given)
+    processes = settings.processes
+    if processes is None:
+        return replace(settings, processes=default_processes())
+    if processes > 1 and "fork" not in multiprocessing.get_all_start_methods():
+        raise ValueError(f"refine: processes > 1 needs the fork start method, got {processes}")
+    return settings
 
 
 def refine(
@@ -208,23 +153,30 @@ def refine(
     OptimalResult
         Failures are data: the best solution found is returned with a status saying why; it
         is never slower than the feedback law (``status = "fallback_feedback"`` then).
+
+    Raises
+    ------
+    ValueError
+        One line: ``z0`` already on the target (the minimum time is 0), or an invalid
+        argument or ``[optimal]`` value, named.
     """
+    problem.require_unreached("refine")
     settings = read_settings(
         problem, seed=seed, n_starts=n_starts, N_list=N_list, tol=tol, max_arcs=max_arcs,
         h_max=h_max, h_search=h_search, check_doubling=check_doubling, verify_pmp=verify_pmp,
         neighbours=neighbours, max_rounds=max_rounds, explore_margin=explore_margin,
         field_samples=field_samples, field_starts=field_starts, processes=processes,
     )  # fmt: skip
+    workers = settings.processes
+    assert workers is not None  # read_settings resolves the default
     clock = Stopwatch()
-    starts = collect_starts(
-        problem, direct, feedback, settings, executor_for(settings.processes), clock
-    )
+    starts = collect_starts(problem, direct, feedback, settings, executor_for(workers), clock)
     search = _search_settings(settings, starts)
     with clock("search"):
-        archive, notes = explore(problem, starts.starts, search, executor_for(settings.processes))
+        archive, notes = explore(problem, starts.starts, search, executor_for(workers))
     notes = starts.notes + notes
     # Where the search forks, so do the checks (the same computations, so the same results).
-    checks = executor_for(min(settings.processes, search.width(len(starts.starts))))
+    checks = executor_for(min(workers, search.width(len(starts.starts))))
     polished = _polish_best(problem, direct, archive, starts, settings, checks, clock, notes)
     local = archive.local_optima(polished.best)
     answer = _answer(problem, polished, starts, notes)
@@ -232,7 +184,7 @@ def refine(
     return _result(problem, answer, polished, starts, local, pmp, tf_doubling, clock, notes)
 
 
-def _search_settings(settings: RefineSettings, starts: Starts) -> SearchSettings:
+def _search_settings(settings: RefineOptions, starts: Starts) -> SearchSettings:
     rounds = settings.max_rounds
     return SearchSettings(
         seed=settings.seed, n_starts=settings.n_starts, max_arcs=settings.max_arcs,
@@ -260,7 +212,7 @@ def _polish_best(
     direct: Any,
     archive: Archive,
     starts: Starts,
-    settings: RefineSettings,
+    settings: RefineOptions,
     checks: Executor,
     clock: Stopwatch,
     notes: list[str],
@@ -314,7 +266,7 @@ def _shoot(
     lam0_guess: np.ndarray,
     direct: Any,
     starts: Starts,
-    settings: RefineSettings,
+    settings: RefineOptions,
     notes: list[str],
 ) -> IndirectSolution:
     """Indirect shooting from the switching-time costate, else from the direct solution's."""
@@ -393,7 +345,7 @@ def _final_checks(
     a: _Answer,
     p: _Polished,
     local: tuple[dict[str, Any], ...],
-    settings: RefineSettings,
+    settings: RefineOptions,
     checks: Executor,
     clock: Stopwatch,
 ) -> tuple[PMPReport | None, float]:

@@ -4,7 +4,7 @@ samples of an extremal and the refined optimum (:class:`OptimalResult`)."""
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -12,6 +12,7 @@ import numpy as np
 
 from ..io import to_plain
 from ..problem import Problem
+from ..structure import signature
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -26,11 +27,6 @@ __all__ = [
     "SwitchingTimeSolution",
     "signature",
 ]
-
-
-def signature(controls: Sequence[float]) -> str:
-    """The signs of the arc controls as a string, e.g. ``"+-+"`` (a structure's name)."""
-    return "".join("+" if u > 0 else "-" for u in controls)
 
 
 @dataclass(frozen=True)

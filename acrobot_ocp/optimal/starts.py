@@ -17,7 +17,7 @@ from ..extremals import sample_field
 from ..ocp import solve_min_time
 from ..parallel import Executor
 from ..problem import Problem
-from ..simulate import simulate
+from ..simulation import simulate
 from ..structure import SwitchingStructure, detect_structure, structure_from_trajectory
 from ..terminal import terminal_constraint
 from .search import Start

@@ -20,6 +20,7 @@ import numpy as np
 
 from ..caching import model_cache
 from ..dynamics import ControlAffineModel
+from ..ipopt import switching_time_ipopt_options
 from ..problem import Problem
 from ..terminal import terminal_constraint
 from .flow import (
@@ -65,22 +66,6 @@ def _sto_solver(
     return ca.nlpsol("sto", "ipopt", nlp, opts)
 
 
-def _ipopt_options(tol: float, max_iter: int) -> tuple:
-    return (
-        ("tol", tol),
-        ("constr_viol_tol", tol),
-        ("acceptable_tol", 1e3 * tol),
-        ("max_iter", int(max_iter)),
-        ("print_level", 0),
-        ("sb", "yes"),
-        ("hessian_approximation", "limited-memory"),
-        # With at most a few tens of durations, a long memory is a nearly exact Hessian.
-        ("limited_memory_max_history", 20),
-        # Durations are all seconds of similar size: no automatic gradient scaling.
-        ("nlp_scaling_method", "none"),
-    )
-
-
 #: IPOPT's return statuses of a solved problem.
 IPOPT_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
@@ -102,7 +87,11 @@ def _solve_in_box(
     lb = np.maximum(centre - radius, 0.0)
     ub = centre + radius
     solver = _sto_solver(
-        problem.model, float(problem.eps), steps, stages, _ipopt_options(tol, max_iter)
+        problem.model,
+        float(problem.eps),
+        steps,
+        stages,
+        switching_time_ipopt_options(tol, max_iter),
     )
     sol = solver(
         x0=centre, p=np.concatenate([problem.z0, controls]), lbx=lb, ubx=ub, lbg=0.0, ubg=0.0

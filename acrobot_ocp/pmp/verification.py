@@ -15,11 +15,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-import casadi as ca
 import numpy as np
 from scipy.optimize import brentq
 
 from ..problem import Problem
+from ..terminal import terminal_jacobian
 from .arcs import ControlArcs, as_arcs
 from .flow import ArcFlow, propagate
 from .report import PMPReport, empty_report
@@ -61,18 +61,6 @@ def _zeros(
 
 
 # ----------------------------------------------------------------------------------- the verify
-def _terminal_jacobian(problem: Problem, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``g(z)`` (m,) and ``dg/dz`` (m, nx) of the problem's terminal constraint."""
-    fn = problem.terminal_function()
-    zs = ca.SX.sym("z", int(problem.model.nx))
-    g = fn(zs)
-    jac = ca.Function("dg", [zs], [g, ca.jacobian(g, zs)])
-    g_val, G = jac(z)
-    return np.array(g_val, dtype=float).reshape(-1), np.array(G, dtype=float).reshape(
-        -1, int(problem.model.nx)
-    )
-
-
 def _fit_costate(G: np.ndarray, h: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray | None, str]:
     """``nu`` with ``h^T nu = -1`` minimising ``|rows nu|`` (minimum norm among minimisers).
 
@@ -169,7 +157,7 @@ def _transversality(
     b = np.asarray(model.b, dtype=float)
     u_tf = float(sw.controls[-1])
     z_tf = flow.z_nodes[-1]
-    g_val, G = _terminal_jacobian(problem, z_tf)
+    g_val, G = terminal_jacobian(model, problem.eps, z_tf)
     m = g_val.size
     f_tf = np.asarray(model.f(z_tf, 0.0), dtype=float)
     h = G @ (f_tf + b * u_tf)  # (m,): dH(tf)/dnu

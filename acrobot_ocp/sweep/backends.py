@@ -19,6 +19,7 @@ from collections.abc import Callable, Generator, Iterator, Mapping, Sequence
 from types import MappingProxyType
 from typing import Any, ClassVar, Protocol
 
+from .. import parallel
 from .points import PointFunction, run_point
 
 __all__ = [
@@ -113,16 +114,14 @@ def _serial(fn: PointFunction, todo: Sequence[Mapping[str, Any]]) -> Generator[O
 
 # ----------------------------------------------------------------------------------- processes
 def _process_context() -> Any:
-    """``fork`` when it is safe (:func:`~acrobot_ocp._fork.fork_is_safe`), else ``spawn``.
+    """``fork`` when it is safe (:func:`~acrobot_ocp.parallel.fork_is_safe`), else ``spawn``.
 
     A forked worker inherits the parent's built models (the sympy derivation and code
     generation take seconds per process); spawned workers rebuild the model once each.
     """
     import multiprocessing
 
-    from .._fork import fork_is_safe
-
-    return multiprocessing.get_context("fork" if fork_is_safe() else "spawn")
+    return multiprocessing.get_context("fork" if parallel.fork_is_safe() else "spawn")
 
 
 def _worker_init() -> None:
@@ -158,10 +157,8 @@ class _PoolStream:
         """Shut the pool down; when interrupted (Ctrl-C, a kill turned into
         KeyboardInterrupt, an error), stop the running points now instead of waiting up to a
         point's duration for them: their rows are not written and a resume recomputes them."""
-        from .._fork import terminate_workers
-
         if not self._drained:
-            terminate_workers(self._pool)
+            parallel.terminate_workers(self._pool)
         self._pool.shutdown(wait=True, cancel_futures=True)
 
 

@@ -116,7 +116,7 @@ def evaluate_point(point: Mapping[str, Any]) -> dict[str, Any]:
 
 def feedback_point(point: Mapping[str, Any]) -> dict[str, Any]:
     """The energy law only: feedback time and switch count (:data:`FEEDBACK_COLUMNS`)."""
-    from ..simulate import simulate
+    from ..simulation import simulate
 
     traj = simulate(point_problem(point))
     return {

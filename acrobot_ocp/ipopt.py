@@ -1,0 +1,94 @@
+"""The IPOPT option sets of the package's nonlinear programs, in one place.
+
+Two NLPs are solved with IPOPT: the direct multiple-shooting transcription
+(:mod:`acrobot_ocp.ocp`, a cold start or a warm primal-dual start) and the switching-time
+problem of one bang-bang structure (:mod:`acrobot_ocp.optimal.switching`). Both share the
+quiet output and the tolerance pair; each adds what its problem needs. The option sets are
+sorted tuples of ``(name, value)``: hashable, so compiled solvers can be cached by them.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = ["IpoptOptions", "ipopt_options", "switching_time_ipopt_options"]
+
+#: IPOPT options as a sorted tuple of ``(name, value)`` pairs.
+IpoptOptions = tuple[tuple[str, Any], ...]
+
+
+def _common(tol: float, max_iter: int) -> dict[str, Any]:
+    """No output, ``tol`` on both the scaled optimality test and the constraint violation."""
+    return {
+        "print_level": 0,
+        "sb": "yes",
+        "tol": tol,
+        "constr_viol_tol": tol,
+        "max_iter": max_iter,
+    }
+
+
+def ipopt_options(
+    tol: float, max_iter: int, max_wall: float, *, warm: bool = False
+) -> IpoptOptions:
+    """IPOPT options of the direct transcription: a cold start or a warm primal-dual start.
+
+    Parameters
+    ----------
+    tol : float
+        ``tol`` and ``constr_viol_tol``.
+    max_iter : int
+        Iteration cap of one call.
+    max_wall : float
+        Wall-time cap of one call, s.
+    warm : bool
+        Continue from a converged primal-dual point of a neighbouring problem.
+    """
+    opts = _common(tol, max_iter)
+    opts.update(
+        max_wall_time=max_wall,
+        # The result must lie inside |u| <= beta and tf <= tf_max, not in IPOPT's
+        # relaxed bounds.
+        honor_original_bounds="yes",
+        # Start near the warm start and stay there: a small monotone barrier (the
+        # adaptive rule and mu_init = 0.1 first push the iterate far into the interior,
+        # where the long-horizon shooting blows up), controls allowed to start on
+        # their bounds, and the filter's ceiling on the constraint violation
+        # (theta_max = theta_max_fact * max(1, theta_0)) at 1 so that steps cannot trade
+        # feasibility for a shorter horizon.
+        mu_strategy="monotone",
+        mu_init=1e-4,
+        bound_push=1e-6,
+        bound_frac=1e-6,
+        theta_max_fact=1.0,
+    )
+    if warm:
+        # Keep the previous point (multipliers included) and start with a barrier as small
+        # as the previous end.
+        opts.update(
+            warm_start_init_point="yes",
+            warm_start_bound_push=1e-9,
+            warm_start_bound_frac=1e-9,
+            warm_start_mult_bound_push=1e-9,
+            warm_start_slack_bound_push=1e-9,
+            warm_start_slack_bound_frac=1e-9,
+            mu_init=1e-7,
+        )
+    return tuple(sorted(opts.items()))
+
+
+def switching_time_ipopt_options(tol: float, max_iter: int) -> IpoptOptions:
+    """IPOPT options of the switching-time problem: a limited-memory Hessian, no scaling.
+
+    ``acceptable_tol`` is ``1e3 tol``: the exact Newton polish that follows finishes the job.
+    """
+    opts = _common(tol, int(max_iter))
+    opts.update(
+        acceptable_tol=1e3 * tol,
+        hessian_approximation="limited-memory",
+        # With at most a few tens of durations, a long memory is a nearly exact Hessian.
+        limited_memory_max_history=20,
+        # Durations are all seconds of similar size: no automatic gradient scaling.
+        nlp_scaling_method="none",
+    )
+    return tuple(sorted(opts.items()))
