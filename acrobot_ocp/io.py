@@ -7,14 +7,18 @@ the same types with bit-identical arrays (JSON floats are written with ``repr`` 
 stores the arrays themselves). Dense ODE outputs (``Arc.sol``) and other callables cannot be
 written: they are stored as a marker and loaded as ``None``; the sampled arrays are kept.
 
-Only classes of this package are rebuilt, so a result file cannot make the loader import or
-run anything else.
+Types are written by a short stable name (the class name, listed in :data:`TYPE_NAMES`), not
+by their module, so files stay readable when a class moves between modules; files that name a
+class by its old ``acrobot_ocp.<module>.<Class>`` path are read through the same table. Only
+the classes of this table are rebuilt, so a result file cannot make the loader import or run
+anything else.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import importlib
+import pkgutil
 import json
 import math
 from collections.abc import Mapping
@@ -28,9 +32,43 @@ from .dynamics import make_acrobot
 from .params import AcrobotParams
 from .problem import Problem
 
-__all__ = ["from_data", "load", "save", "to_data", "to_plain"]
+__all__ = ["TYPE_NAMES", "from_data", "load", "register_type", "save", "to_data", "to_plain"]
 
 _PACKAGE = __name__.rsplit(".", 1)[0]
+
+#: Version of the file layout: 1 named types by module path, 2 by their stable name.
+_FORMAT = 2
+
+#: The stable names of the types a result file may hold. A name is the class's own name; the
+#: class is found by that name in the package (its public namespace first, then its modules),
+#: so moving a class to another module does not change its files.
+TYPE_NAMES: frozenset[str] = frozenset(
+    {
+        "Arc",
+        "CaseComparison",
+        "Comparison",
+        "ControlArcs",
+        "ControlVerification",
+        "DoubleIntegratorOptimum",
+        "Event",
+        "ExtremalField",
+        "GlobalEnergyLaw",
+        "IndirectSolution",
+        "LQRBalance",
+        "LQRDesign",
+        "OCPResult",
+        "OptimalResult",
+        "OptimalTrajectory",
+        "PMPReport",
+        "ReducedEnergyLaw",
+        "SwitchingStructure",
+        "SwitchingTimeSolution",
+        "Trajectory",
+    }
+)
+
+#: Classes resolved so far (and any registered with :func:`register_type`), by stable name.
+_REGISTRY: dict[str, type] = {}
 
 
 def to_plain(value: Any) -> Any:
@@ -95,7 +133,7 @@ def to_data(obj: Any, arrays: list[np.ndarray] | None = None) -> Any:
                 if callable(value) and not dataclasses.is_dataclass(value)
                 else to_data(value, arrays)
             )
-        return {"__dataclass__": f"{cls.__module__}.{cls.__qualname__}", "fields": fields}
+        return {"__dataclass__": _type_name(cls), "fields": fields}
     if isinstance(obj, np.ndarray):
         if arrays is not None:
             arrays.append(obj)
@@ -105,10 +143,7 @@ def to_data(obj: Any, arrays: list[np.ndarray] | None = None) -> Any:
         return obj.item()
     if isinstance(obj, tuple) and hasattr(obj, "_fields"):
         cls = type(obj)
-        return {
-            "__namedtuple__": f"{cls.__module__}.{cls.__qualname__}",
-            "items": [to_data(v, arrays) for v in obj],
-        }
+        return {"__namedtuple__": _type_name(cls), "items": [to_data(v, arrays) for v in obj]}
     if isinstance(obj, tuple):
         return {"__tuple__": [to_data(v, arrays) for v in obj]}
     if isinstance(obj, list):
@@ -124,14 +159,64 @@ def to_data(obj: Any, arrays: list[np.ndarray] | None = None) -> Any:
     raise TypeError(f"cannot save an object of type {type(obj).__name__}")
 
 
-def _package_class(qualified: str) -> type:
-    module_name, _, name = qualified.rpartition(".")
-    if module_name != _PACKAGE and not module_name.startswith(_PACKAGE + "."):
-        raise ValueError(f"result file names a class outside {_PACKAGE}: {qualified!r}")
-    obj: Any = importlib.import_module(module_name)
-    for part in name.split("."):
-        obj = getattr(obj, part)
-    return obj
+def register_type(cls: type, name: str | None = None) -> type:
+    """Make ``cls`` savable and loadable under ``name`` (default: its class name).
+
+    The package's own result types need no registration (see :data:`TYPE_NAMES`); this is
+    for types defined elsewhere, e.g. by an extension or a test. Returns ``cls``, so it can
+    be used as a class decorator.
+    """
+    _REGISTRY[name or cls.__name__] = cls
+    return cls
+
+
+def _type_name(cls: type) -> str:
+    """The stable name written for ``cls``; a type without one cannot be saved."""
+    name = cls.__name__
+    if name in TYPE_NAMES and cls.__module__.startswith(_PACKAGE):
+        return name
+    for registered, known in _REGISTRY.items():
+        if known is cls:
+            return registered
+    raise TypeError(
+        f"cannot save an object of type {cls.__module__}.{cls.__qualname__}: not a registered "
+        "result type (acrobot_ocp.io.TYPE_NAMES, register_type)"
+    )
+
+
+def _find_in_package(name: str) -> type | None:
+    """The package class called ``name``: from the public namespace, else from any module."""
+    package = importlib.import_module(_PACKAGE)
+    candidate = getattr(package, name, None)
+    if isinstance(candidate, type):
+        return candidate
+    for info in pkgutil.walk_packages(package.__path__, _PACKAGE + "."):
+        if info.name.rsplit(".", 1)[-1] in ("cli", "__main__"):
+            continue
+        try:
+            module = importlib.import_module(info.name)
+        except ImportError:  # an optional dependency of a module that cannot hold the class
+            continue
+        candidate = getattr(module, name, None)
+        if isinstance(candidate, type) and candidate.__module__ == module.__name__:
+            return candidate
+    return None
+
+
+def _package_class(stored: str) -> type:
+    """The class a file names, by stable name or by a v1 ``acrobot_ocp.<module>.<Class>``."""
+    module_name, _, name = stored.rpartition(".")
+    if stored in _REGISTRY:
+        return _REGISTRY[stored]
+    if module_name and module_name != _PACKAGE and not module_name.startswith(_PACKAGE + "."):
+        raise ValueError(f"result file names a class outside {_PACKAGE}: {stored!r}")
+    if name not in TYPE_NAMES:
+        raise ValueError(f"result file names an unknown type {stored!r}")
+    cls = _find_in_package(name)
+    if cls is None:
+        raise ValueError(f"result file names type {name!r}, which {_PACKAGE} no longer defines")
+    _REGISTRY[name] = cls
+    return cls
 
 
 def from_data(data: Any, arrays: Mapping[str, np.ndarray] | None = None) -> Any:
@@ -175,13 +260,13 @@ def save(result: Any, path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix == ".json":
-        path.write_text(json.dumps({"acrobot_ocp": 1, "result": to_data(result)}) + "\n")
+        path.write_text(json.dumps({"acrobot_ocp": _FORMAT, "result": to_data(result)}) + "\n")
     elif path.suffix == ".npz":
         arrays: list[np.ndarray] = []
         tree = to_data(result, arrays)
         np.savez(
             path,
-            __tree__=np.array(json.dumps({"acrobot_ocp": 1, "result": tree})),
+            __tree__=np.array(json.dumps({"acrobot_ocp": _FORMAT, "result": tree})),
             **{f"a{i}": a for i, a in enumerate(arrays)},
         )
     else:

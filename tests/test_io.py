@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -75,3 +76,40 @@ def test_bad_files(tmp_path):
     broken.write_text("{not json")
     with pytest.raises(ValueError, match="malformed JSON"):
         io.load(broken)
+
+
+DATA = Path(__file__).parent / "data"
+
+
+def test_file_saved_by_v0_1_0_still_loads():
+    """Saved before the package was restructured, with module paths as type names."""
+    case = io.load(DATA / "table1_case3_comparison_v0.1.0.npz")
+    assert type(case).__name__ == "CaseComparison"
+    assert case.optimal.tf == 2.394881901114058
+    assert case.optimal.success and case.optimal.status == "optimal"
+    assert case.status == "ok" and case.direct.success
+    assert case.problem.name == "table1_case3"
+    assert case.feedback.switch_times.size == 1
+
+
+def test_types_are_written_by_stable_name(case1, tmp_path):
+    _, trajectory, _ = case1
+    path = io.save(trajectory, tmp_path / "t.json")
+    text = path.read_text()
+    assert '"__dataclass__": "Trajectory"' in text and '"__namedtuple__": "Event"' in text
+    assert "acrobot_ocp.simulate" not in text  # no module path: classes may move
+
+
+def test_unregistered_types_are_refused(tmp_path):
+    @dataclasses.dataclass(frozen=True)
+    class Local:
+        x: float
+
+    with pytest.raises(TypeError, match="not a registered result type"):
+        io.save(Local(1.0), tmp_path / "l.json")
+    io.register_type(Local, "test_io.Local")
+    assert io.load(io.save(Local(1.5), tmp_path / "l.json")) == Local(1.5)
+    path = tmp_path / "unknown.json"
+    path.write_text(json.dumps({"acrobot_ocp": 2, "result": {"__dataclass__": "Nope", "fields": {}}}))
+    with pytest.raises(ValueError, match="unknown type"):
+        io.load(path)
