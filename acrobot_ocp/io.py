@@ -18,9 +18,9 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
-import pkgutil
 import json
 import math
+import pkgutil
 from collections.abc import Mapping
 from pathlib import Path
 from types import MappingProxyType

@@ -110,6 +110,7 @@ def test_unregistered_types_are_refused(tmp_path):
     io.register_type(Local, "test_io.Local")
     assert io.load(io.save(Local(1.5), tmp_path / "l.json")) == Local(1.5)
     path = tmp_path / "unknown.json"
-    path.write_text(json.dumps({"acrobot_ocp": 2, "result": {"__dataclass__": "Nope", "fields": {}}}))
+    tree = {"__dataclass__": "Nope", "fields": {}}
+    path.write_text(json.dumps({"acrobot_ocp": 2, "result": tree}))
     with pytest.raises(ValueError, match="unknown type"):
         io.load(path)
