@@ -4,57 +4,129 @@ The public API, in pipeline order: parameters -> symbolic model -> generated fun
 numeric model -> problem -> feedback simulation -> direct OCP -> switching structure ->
 field of extremals -> true optimum -> Pontryagin check -> comparison -> sweeps; plus saving
 and plotting.
+
+The names are imported lazily, on first use (PEP 562), so that ``import acrobot_ocp`` and
+the command line's ``--help`` do not load SymPy, SciPy, CasADi and Matplotlib; ``from
+acrobot_ocp import X`` and ``acrobot_ocp.X`` work as if they had been imported here.
 """
 
-from .caching import cache_info, clear_caches
-from .codegen import ModelFunctions, generate
-from .compare import CaseComparison, Comparison, compare_case
-from .dynamics import Acrobot, ControlAffineModel, make_acrobot
-from .extremals import ExtremalField, sample_extremals
-from .feedback import (
-    EnergyLaw,
-    GlobalEnergyLaw,
-    LQRBalance,
-    LQRDesign,
-    ReducedEnergyLaw,
-    lqr_design,
-    on_B,
-    switching_function,
-    wrap_angles,
-)
-from .io import load, save
-from .model import SymbolicModel, derive
-from .ocp import CVODES, RK4, OCPResult, count_switches, solve_min_time
-from .optimal import (
-    OptimalResult,
-    default_processes,
-    refine,
-    second_order_check,
-    shoot_indirect,
-    solve_switching_times,
-)
-from .params import AcrobotParams, available_models, load_model
-from .plots import (
-    animate,
-    plot_comparison,
-    plot_extremal_field,
-    plot_gap_heatmap,
-    plot_gap_vs_beta,
-    plot_hamiltonian,
-    plot_ocp,
-    plot_optimal,
-    plot_switch_histogram,
-    plot_switching,
-    plot_trajectory,
-)
-from .pmp import ControlArcs, PMPReport, verify
-from .problem import Problem, load_problem, load_problems, load_suite
-from .reference import DoubleIntegrator, double_integrator_optimum
-from .simulate import Arc, Event, Trajectory, simulate
-from .structure import SwitchingStructure, detect_structure, structure_from_trajectory
-from .sweep import SweepResult, SweepSpec, load_results, load_sweep_spec, run_sweep
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import sys
+import types
+from typing import Any
 
 __version__ = "0.1.0"
+
+#: Public name -> the module of this package that defines it.
+_LAZY: dict[str, str] = {
+    "cache_info": "caching",
+    "clear_caches": "caching",
+    "ModelFunctions": "codegen",
+    "generate": "codegen",
+    "CaseComparison": "compare",
+    "Comparison": "compare",
+    "compare_case": "compare",
+    "Acrobot": "dynamics",
+    "ControlAffineModel": "dynamics",
+    "make_acrobot": "dynamics",
+    "ExtremalField": "extremals",
+    "sample_extremals": "extremals",
+    "EnergyLaw": "feedback",
+    "GlobalEnergyLaw": "feedback",
+    "LQRBalance": "feedback",
+    "LQRDesign": "feedback",
+    "ReducedEnergyLaw": "feedback",
+    "lqr_design": "feedback",
+    "on_B": "feedback",
+    "switching_function": "feedback",
+    "wrap_angles": "feedback",
+    "load": "io",
+    "save": "io",
+    "SymbolicModel": "model",
+    "derive": "model",
+    "CVODES": "ocp",
+    "OCPResult": "ocp",
+    "RK4": "ocp",
+    "count_switches": "ocp",
+    "solve_min_time": "ocp",
+    "OptimalResult": "optimal",
+    "default_processes": "optimal",
+    "refine": "optimal",
+    "second_order_check": "optimal",
+    "shoot_indirect": "optimal",
+    "solve_switching_times": "optimal",
+    "AcrobotParams": "params",
+    "available_models": "params",
+    "load_model": "params",
+    "animate": "plots",
+    "plot_comparison": "plots",
+    "plot_extremal_field": "plots",
+    "plot_gap_heatmap": "plots",
+    "plot_gap_vs_beta": "plots",
+    "plot_hamiltonian": "plots",
+    "plot_ocp": "plots",
+    "plot_optimal": "plots",
+    "plot_switch_histogram": "plots",
+    "plot_switching": "plots",
+    "plot_trajectory": "plots",
+    "ControlArcs": "pmp",
+    "PMPReport": "pmp",
+    "verify": "pmp",
+    "Problem": "problem",
+    "load_problem": "problem",
+    "load_problems": "problem",
+    "load_suite": "problem",
+    "DoubleIntegrator": "reference",
+    "double_integrator_optimum": "reference",
+    "Arc": "simulate",
+    "Event": "simulate",
+    "Trajectory": "simulate",
+    "simulate": "simulate",
+    "SwitchingStructure": "structure",
+    "detect_structure": "structure",
+    "structure_from_trajectory": "structure",
+    "SweepResult": "sweep",
+    "SweepSpec": "sweep",
+    "load_results": "sweep",
+    "load_sweep_spec": "sweep",
+    "run_sweep": "sweep",
+}
+
+#: Public names that are also the names of modules of the package: the name is the function
+#: (``acrobot_ocp.simulate(problem)``), never the module, whatever was imported first.
+_SHADOWED = frozenset(name for name, module in _LAZY.items() if name == module)
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        # A submodule not imported yet (``acrobot_ocp.plots`` after ``import acrobot_ocp``).
+        if name.startswith("_") or importlib.util.find_spec(f"{__name__}.{name}") is None:
+            raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+        return importlib.import_module(f".{name}", __name__)
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    object.__setattr__(sys.modules[__name__], name, value)
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
+
+
+class _Package(types.ModuleType):
+    """The package module: importing a submodule named like a public function (``simulate``)
+    must not replace the function by the module, as the import system otherwise does."""
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name in _SHADOWED and isinstance(value, types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
 
 __all__ = [
     "CVODES",

@@ -19,13 +19,22 @@ from typing import Any
 import numpy as np
 from tabulate import tabulate
 
+from .interrupts import check_interrupted
 from .ocp import OCPResult, solve_min_time
 from .optimal import OptimalResult, refine
 from .pmp import PMPReport, verify
 from .problem import Problem
 from .simulate import Trajectory, simulate
 
-__all__ = ["SUMMARY_COLUMNS", "CaseComparison", "Comparison", "compare_case", "run"]
+__all__ = [
+    "CONSTANT_START_TF_MAX",
+    "SUMMARY_COLUMNS",
+    "CaseComparison",
+    "Comparison",
+    "compare_case",
+    "pmp_dict",
+    "run",
+]
 
 #: Keys of :meth:`CaseComparison.summary`, in order (the columns of a sweep's CSV table).
 SUMMARY_COLUMNS: tuple[str, ...] = (
@@ -54,6 +63,10 @@ SUMMARY_COLUMNS: tuple[str, ...] = (
 
 def _fmt_times(times: Sequence[float], digits: int = 4) -> str:
     return "[" + ", ".join(f"{t:.{digits}f}" for t in times) + "]"
+
+
+def _fmt_float(x: float, spec: str) -> str:
+    return format(x, spec) if math.isfinite(x) else "-"
 
 
 def _fmt_z0(z0: np.ndarray) -> str:
@@ -89,10 +102,10 @@ class CaseComparison:
     """
 
     problem: Problem
-    feedback: Trajectory
-    feedback_pmp: PMPReport
-    direct: OCPResult
-    optimal: OptimalResult
+    feedback: Trajectory | None
+    feedback_pmp: PMPReport | None
+    direct: OCPResult | None
+    optimal: OptimalResult | None
     stage_times: dict[str, float] = field(default_factory=dict)
     status: str = "ok"
     message: str = ""
@@ -103,14 +116,19 @@ class CaseComparison:
 
     @property
     def gap_percent(self) -> float:
-        """``100 (tf_feedback - tf_optimal) / tf_optimal``."""
-        return 100.0 * (self.feedback.tf - self.optimal.tf) / self.optimal.tf
+        """``100 (tf_feedback - tf_optimal) / tf_optimal`` (NaN when either is missing)."""
+        tf_fb, tf_opt = _tf(self.feedback), _tf(self.optimal)
+        if not (math.isfinite(tf_fb) and math.isfinite(tf_opt)) or tf_opt == 0.0:
+            return math.nan
+        return 100.0 * (tf_fb - tf_opt) / tf_opt
 
     def summary(self) -> dict[str, Any]:
-        """A flat record of scalars, keyed by :data:`SUMMARY_COLUMNS` (a row of a sweep's CSV)."""
+        """A flat record of scalars, keyed by :data:`SUMMARY_COLUMNS` (a row of a sweep's CSV);
+        NaN (or ``"n/a"``) for a stage that produced no result."""
         p = self.problem
-        so = self.optimal.second_order or {}
-        opt_pmp = self.optimal.pmp
+        fb, fb_pmp, direct, opt = self.feedback, self.feedback_pmp, self.direct, self.optimal
+        so = (opt.second_order if opt is not None else None) or {}
+        opt_pmp = opt.pmp if opt is not None else None
         return {
             "name": p.name,
             "z1": float(p.z0[0]),
@@ -119,15 +137,17 @@ class CaseComparison:
             "z4": float(p.z0[3]),
             "beta": p.beta,
             "eps": p.eps,
-            "tf_feedback": float(self.feedback.tf),
-            "switches_feedback": len(self.feedback.switch_times),
-            "tf_direct": float(self.direct.tf),
-            "direct_success": bool(self.direct.success),
-            "tf_optimal": float(self.optimal.tf),
-            "switches_optimal": len(self.optimal.switch_times),
+            "tf_feedback": _tf(fb),
+            "switches_feedback": len(fb.switch_times) if fb is not None else 0,
+            "tf_direct": _tf(direct),
+            "direct_success": bool(direct is not None and direct.success),
+            "tf_optimal": _tf(opt),
+            "switches_optimal": len(opt.switch_times) if opt is not None else 0,
             "gap_percent": float(self.gap_percent),
-            "pmp_feedback_satisfied": bool(self.feedback_pmp.satisfied),
-            "pmp_feedback_residual": float(self.feedback_pmp.max_residual),
+            "pmp_feedback_satisfied": bool(fb_pmp is not None and fb_pmp.satisfied),
+            "pmp_feedback_residual": float(fb_pmp.max_residual)
+            if fb_pmp is not None
+            else math.nan,
             "pmp_optimal_residual": float(opt_pmp.max_residual)
             if opt_pmp is not None
             else math.nan,
@@ -137,17 +157,22 @@ class CaseComparison:
         }
 
     def to_dict(self) -> dict[str, Any]:
-        """The design's JSON schema: problem, feedback, direct, optimal, gap_percent."""
+        """The design's JSON schema: problem, feedback, direct, optimal, gap_percent; a stage
+        without a result is ``null``."""
+        fb = self.feedback
+        feedback = None
+        if fb is not None:
+            feedback = {
+                "tf": float(fb.tf),
+                "switch_times": np.asarray(fb.switch_times).tolist(),
+                "reason": fb.reason,
+                "pmp": pmp_dict(self.feedback_pmp),
+            }
         return {
             "problem": self.problem.to_dict(),
-            "feedback": {
-                "tf": float(self.feedback.tf),
-                "switch_times": np.asarray(self.feedback.switch_times).tolist(),
-                "reason": self.feedback.reason,
-                "pmp": self.feedback_pmp.to_dict(samples=False),
-            },
-            "direct": self.direct.to_dict(),
-            "optimal": self.optimal.to_dict(),
+            "feedback": feedback,
+            "direct": self.direct.to_dict() if self.direct is not None else None,
+            "optimal": self.optimal.to_dict() if self.optimal is not None else None,
             "gap_percent": float(self.gap_percent),
             "stage_times": dict(self.stage_times),
             "status": self.status,
@@ -155,10 +180,27 @@ class CaseComparison:
         }
 
     def plot(self, fig: Any = None) -> Any:
-        """Feedback vs optimal: states, controls and switching functions."""
+        """Feedback vs direct vs optimal: states, controls and switching functions."""
         from .plots import plot_comparison
 
         return plot_comparison(self, fig=fig)
+
+
+def _tf(result: Any) -> float:
+    """A stage's final time, NaN when it produced no result."""
+    return float(result.tf) if result is not None else math.nan
+
+
+def pmp_dict(report: PMPReport | None) -> dict[str, Any] | None:
+    """A PMP report for the JSON. Its ``status`` says which checks could run, not whether
+    they passed (that is ``satisfied``), so it is written as ``checks``: ``"complete"`` when
+    all ran, else why some could not (``"no_switching"``, ``"not_bang_bang"``, ...)."""
+    if report is None:
+        return None
+    out = report.to_dict(samples=False)
+    status = out.pop("status", None)
+    out["checks"] = "complete" if status == "ok" else status
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -175,20 +217,22 @@ class Comparison:
         out = []
         for c in self.cases:
             s = c.summary()
-            so = c.optimal.second_order or {}
             verdict = "yes" if s["pmp_feedback_satisfied"] else "no"
+            fb_ok = c.feedback is not None and c.feedback.success
             out.append(
                 [
                     c.problem.name,
                     _fmt_z0(c.problem.z0),
-                    f"{s['tf_feedback']:.6f} ({s['switches_feedback']})",
-                    f"{s['tf_direct']:.6f}",
-                    f"{s['tf_optimal']:.10f}",
-                    _fmt_times(c.optimal.switch_times),
-                    f"{s['gap_percent']:.3f}",
-                    f"{verdict} ({s['pmp_feedback_residual']:.2g})",
-                    f"{s['pmp_optimal_residual']:.1e}",
-                    f"{so.get('verdict', 'n/a')}",
+                    f"{s['tf_feedback']:.6f} ({s['switches_feedback']})" if fb_ok else "failed",
+                    _fmt_float(s["tf_direct"], ".6f"),
+                    _fmt_float(s["tf_optimal"], ".10f"),
+                    _fmt_times(c.optimal.switch_times) if c.optimal is not None else "-",
+                    _fmt_float(s["gap_percent"], ".3f"),
+                    f"{verdict} ({s['pmp_feedback_residual']:.2g})"
+                    if c.feedback_pmp is not None
+                    else "-",
+                    _fmt_float(s["pmp_optimal_residual"], ".1e"),
+                    s["second_order"],
                 ]
             )
         return out
@@ -213,20 +257,92 @@ class Comparison:
     def to_dict(self) -> dict[str, Any]:
         return {"cases": [c.to_dict() for c in self.cases], "success": self.success}
 
-    def save_figures(self, directory: str | Path) -> list[Path]:
-        """One comparison figure per case, ``<case>_compare.png``."""
+    def save_figures(self, directory: str | Path, fmt: str = "png") -> list[Path]:
+        """One comparison figure per case, ``<case>_compare.<fmt>`` (png, pdf or svg); cases
+        without a feedback or an optimal trajectory have no figure."""
         import matplotlib.pyplot as plt
 
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
         paths = []
         for c in self.cases:
+            if c.feedback is None or c.optimal is None or c.optimal.trajectory is None:
+                continue
             fig = c.plot()
-            path = directory / f"{c.problem.name}_compare.png"
+            path = directory / f"{c.problem.name}_compare.{fmt}"
             fig.savefig(path, dpi=110)
             plt.close(fig)
             paths.append(path)
         return paths
+
+
+#: Upper bound on ``tf``, s, of the direct solve from a constant start, used when the feedback
+#: law fails and so gives no feasible time: a generous default; a problem's ``[direct]
+#: tf_max`` wins.
+CONSTANT_START_TF_MAX = 20.0
+
+
+class _Stages:
+    """Runs the stages of one case, timing each and recording its failure instead of raising.
+
+    ``KeyboardInterrupt`` is not an ``Exception``: it passes through, so an interrupt stops
+    the whole run.
+    """
+
+    def __init__(self) -> None:
+        self.times: dict[str, float] = {}
+        self.failures: list[str] = []
+
+    def run(self, stage: str, fn: Callable[[], Any]) -> Any:
+        start = time.perf_counter()
+        try:
+            out = fn()
+        except Exception as exc:  # recorded as data: the other stages and cases go on
+            self.failures.append(f"{stage} raised {type(exc).__name__}: {exc}")
+            out = None
+        finally:
+            self.times[stage] = self.times.get(stage, 0.0) + time.perf_counter() - start
+        check_interrupted()  # a solver inside the stage may have swallowed Ctrl-C
+        return out
+
+
+def _direct_without_feedback(problem: Problem, N: int) -> OCPResult:
+    """The direct problem from a constant start, for a case the feedback law cannot finish:
+    the problem is well posed without it, only the warm start and the bound on tf are lost."""
+    settings = {k: dict(v) for k, v in problem.settings.items()}
+    direct = settings.setdefault("direct", {})
+    tf_max = float(direct.get("tf_max", CONSTANT_START_TF_MAX))
+    direct["warm_start"] = "constant"
+    return solve_min_time(problem.replace(settings=settings), None, N=N, tf_max=tf_max)
+
+
+def _retry_direct(
+    problem: Problem, stages: _Stages, feedback: Any, direct: Any, optimal: Any, N: int
+) -> tuple[Any, list[str]]:
+    """Re-solve a failed direct NLP from the optimal solution, which starts IPOPT next to the
+    grid's own optimum (the feedback start lies outside IPOPT's reach on 20 of the gap map's
+    400 points). That optimum lies above the exact tf (switches fall inside intervals), hence
+    the bound with slack."""
+    failed = direct.message if direct is not None else "no direct solution"
+    tf_max = 1.1 * float(optimal.tf)
+    if feedback is not None and feedback.success:
+        tf_max = max(float(feedback.tf), tf_max)
+    n_failures = len(stages.failures)
+    retry = stages.run(
+        "direct",
+        lambda: solve_min_time(problem, guess=optimal.trajectory, N=N, tf_max=tf_max),
+    )
+    notes = [f.replace("direct raised", "direct retry from the optimal solution raised")
+             for f in stages.failures[n_failures:]]  # fmt: skip
+    del stages.failures[n_failures:]
+    if retry is not None and retry.success:
+        notes.append(f"direct: solved from the optimal solution (from the feedback: {failed})")
+        if feedback is not None and feedback.success and retry.tf > feedback.tf:
+            notes.append(f"the grid's optimum ({retry.tf:.6g} s) is slower than the feedback law")
+        return retry, notes
+    if retry is not None:
+        notes.append(f"direct retry from the optimal solution failed too: {retry.message}")
+    return direct, notes
 
 
 def compare_case(problem: Problem, *, N: int | None = None, seed: int = 0) -> CaseComparison:
@@ -243,59 +359,43 @@ def compare_case(problem: Problem, *, N: int | None = None, seed: int = 0) -> Ca
     Returns
     -------
     CaseComparison
-        Solver failures are recorded in ``status``/``message`` (and in each stage's result),
-        never raised.
+        Solver failures, and exceptions raised by a stage, are recorded in
+        ``status``/``message`` (and in each stage's result), never raised. A stage that
+        raised leaves ``None`` in its field. When the feedback law does not reach the
+        surface, the direct and optimal problems, which are well posed without it, are still
+        attempted: the direct one from a constant start (see :data:`CONSTANT_START_TF_MAX`).
     """
     if N is None:
         N = int(problem.section("direct").get("N", 100))
-    times: dict[str, float] = {}
-
-    def timed(stage: str, fn: Callable[[], Any]) -> Any:
-        start = time.perf_counter()
-        out = fn()
-        times[stage] = time.perf_counter() - start
-        return out
-
-    feedback = timed("feedback", lambda: simulate(problem).energy_phase())
-    feedback_pmp = timed("feedback_pmp", lambda: verify(problem, feedback))
-    direct = timed("direct", lambda: solve_min_time(problem, guess=feedback, N=N))
-    optimal = timed("optimal", lambda: refine(problem, direct, feedback=feedback, seed=seed))
-    problems, notes = [], []
-    if not direct.success and optimal.success and optimal.trajectory is not None:
-        # The feedback start can lie outside IPOPT's reach (20 of the gap map's 400 points);
-        # the optimal solution starts IPOPT next to the grid's own optimum. That optimum lies
-        # above the exact tf (switches fall inside intervals), hence the bound with slack.
-        failed = direct.message
-        tf_max = max(float(feedback.tf), 1.1 * float(optimal.tf))
-        start = time.perf_counter()
-        try:
-            retry = solve_min_time(problem, guess=optimal.trajectory, N=N, tf_max=tf_max)
-        except (ValueError, RuntimeError) as exc:  # keep the work done: report, don't raise
-            retry = None
-            notes.append(f"direct retry from the optimal solution raised: {exc}")
-        times["direct"] += time.perf_counter() - start
-        if retry is not None and retry.success:
-            direct = retry
-            notes.append(f"direct: solved from the optimal solution (from the feedback: {failed})")
-            if direct.tf > feedback.tf:
-                notes.append(
-                    f"the grid's optimum ({direct.tf:.6g} s) is slower than the feedback law"
-                )
-        elif retry is not None:
-            notes.append(f"direct retry from the optimal solution failed too: {retry.message}")
-    if not feedback.success:
-        problems.append(f"feedback: {feedback.message}")
-    if not direct.success:
-        problems.append(f"direct: {direct.message}")
-    if not optimal.success:
-        problems.append(f"optimal: {optimal.message}")
+    stages = _Stages()
+    feedback = stages.run("feedback", lambda: simulate(problem).energy_phase())
+    fb_ok = feedback is not None and feedback.success
+    feedback_pmp = None
+    if feedback is not None:
+        feedback_pmp = stages.run("feedback_pmp", lambda: verify(problem, feedback))
+    if fb_ok:
+        direct = stages.run("direct", lambda: solve_min_time(problem, guess=feedback, N=N))
+    else:
+        direct = stages.run("direct", lambda: _direct_without_feedback(problem, N))
+    optimal = stages.run(
+        "optimal",
+        lambda: refine(problem, direct, feedback=feedback if fb_ok else None, seed=seed),
+    )
+    notes: list[str] = []
+    direct_ok = direct is not None and direct.success
+    if not direct_ok and optimal is not None and optimal.success and optimal.trajectory is not None:
+        direct, notes = _retry_direct(problem, stages, feedback, direct, optimal, N)
+    problems = list(stages.failures)
+    for stage, result in (("feedback", feedback), ("direct", direct), ("optimal", optimal)):
+        if result is not None and not result.success:
+            problems.append(f"{stage}: {result.message}")
     return CaseComparison(
         problem=problem,
         feedback=feedback,
         feedback_pmp=feedback_pmp,
         direct=direct,
         optimal=optimal,
-        stage_times=times,
+        stage_times=stages.times,
         status="ok" if not problems else "partial",
         message="; ".join(problems + notes),
     )
@@ -308,10 +408,16 @@ def run(
     seed: int = 0,
     on_case: Callable[[CaseComparison], None] | None = None,
 ) -> Comparison:
-    """:func:`compare_case` on every problem; ``on_case`` is called as each one finishes."""
+    """:func:`compare_case` on every problem; ``on_case`` is called as each one finishes.
+
+    An interrupt recorded by :func:`acrobot_ocp.interrupts.catch_interrupts` stops the run
+    between two cases, even if a solver swallowed it.
+    """
     cases = []
     for problem in problems:
+        check_interrupted()
         case = compare_case(problem, N=N, seed=seed)
+        check_interrupted()
         if on_case is not None:
             on_case(case)
         cases.append(case)
