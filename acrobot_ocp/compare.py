@@ -145,9 +145,7 @@ class CaseComparison:
             "switches_optimal": len(opt.switch_times) if opt is not None else 0,
             "gap_percent": float(self.gap_percent),
             "pmp_feedback_satisfied": bool(fb_pmp is not None and fb_pmp.satisfied),
-            "pmp_feedback_residual": float(fb_pmp.max_residual)
-            if fb_pmp is not None
-            else math.nan,
+            "pmp_feedback_residual": float(fb_pmp.max_residual) if fb_pmp is not None else math.nan,
             "pmp_optimal_residual": float(opt_pmp.max_residual)
             if opt_pmp is not None
             else math.nan,

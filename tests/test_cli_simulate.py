@@ -40,7 +40,9 @@ def test_simulate_verb_writes_json_and_figure(tmp_path):
     fig = out / "table1_case2_trajectory.png"
     assert fig.exists() and fig.stat().st_size > 10_000
     assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    data = json.loads(js.read_text())
+    doc = json.loads(js.read_text())
+    assert doc["meta"]["status"] == "complete" and doc["units"]["time"] == "s"
+    data = doc["cases"][0]
     fb = data["feedback"]
     assert data["problem"]["name"] == "table1_case2"
     assert fb["reason"] == "caught" and fb["n_switches"] == 5

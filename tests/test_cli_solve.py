@@ -19,8 +19,11 @@ def test_solve_writes_json_and_figure(tmp_path: Path, capsys: pytest.CaptureFixt
     assert code == 0, text
     for word in ("tf =", "status: Solve_Succeeded", "iterations:", "switches:", "gap"):
         assert word in text
-    data = json.loads(out_json.read_text())
+    doc = json.loads(out_json.read_text())
+    assert doc["meta"]["settings"] == {"direct": {"N": 50}}
+    data = doc["cases"][0]
     assert set(data) >= {"problem", "feedback", "direct", "gap_percent"}
+    assert data["problem"]["settings"]["direct"]["N"] == 50  # the settings actually used
     direct = data["direct"]
     assert direct["success"] is True and direct["N"] == 50
     assert len(direct["u"]) == 50 and len(direct["z_nodes"]) == 51

@@ -63,12 +63,13 @@ def test_table1_prints_ours_beside_the_paper(table1_run):
 def test_table1_json_is_deterministic_across_processes(table1_run):
     proc, path = table1_run
     assert proc.returncode == 0, proc.stderr
-    data = json.loads(path.read_text())["table1"]
+    data = json.loads(path.read_text())["cases"]
     assert [d["paper"] for d in data] == ["Yes", "Yes", "No"]
     for case, entry in zip((1, 2, 3), data, strict=True):
         problem = load_problem(f"table1_case{case}.toml")
         ours = verify(problem, simulate(problem)).to_dict(samples=False)
         pmp = entry["pmp"]
+        assert pmp["checks"] == ("complete" if ours["status"] == "ok" else ours["status"])
         assert pmp["n_switches"] == ours["n_switches"]
         assert pmp["satisfied"] == ours["satisfied"]
         # Same numbers in another process: the whole chain is deterministic.
@@ -84,7 +85,9 @@ def test_verify_writes_json_and_figure(tmp_path):
     proc = run("verify", "table1_case3.toml", "--json", str(json_path), "--out", str(out))
     assert proc.returncode == 0, proc.stderr
     assert "lam(tf)" in proc.stdout and "H(tf)" in proc.stdout
-    data = json.loads(json_path.read_text())
+    doc = json.loads(json_path.read_text())
+    assert set(doc) == {"meta", "units", "cases"}
+    data = doc["cases"][0]
     assert set(data) == {"problem", "feedback"}
     fb = data["feedback"]
     assert set(fb) == {"tf", "switch_times", "pmp"}
@@ -127,7 +130,7 @@ def test_verify_direct_method(tmp_path):
     json_path = tmp_path / "d.json"
     proc = run("verify", "table1_case3.toml", "--method", "direct", "--json", str(json_path))
     assert proc.returncode == 0, proc.stderr
-    data = json.loads(json_path.read_text())
+    data = json.loads(json_path.read_text())["cases"][0]
     pmp = data["direct"]["pmp"]
     assert pmp["source"] == "direct"
     assert pmp["costate_rel_diff"] is not None

@@ -41,7 +41,6 @@ def add_compare(sub: argparse._SubParsersAction) -> None:
 
 
 def run_compare(args: argparse.Namespace, session: Session) -> int:
-    from ..compare import Comparison, compare_case
     from ..interrupts import check_interrupted
     from ..problem import load_problems
     from .solve import check_not_reached, with_direct_settings
@@ -51,6 +50,8 @@ def run_compare(args: argparse.Namespace, session: Session) -> int:
         problem, _ = with_direct_settings(problem, args.N)
         check_not_reached(problem)
         problems.append(problem)
+    from ..compare import Comparison, compare_case  # the solvers, once the input is good
+
     session.settings = {"N": args.N, "seed": args.seed}
     if args.out:
         use_agg()

@@ -48,10 +48,12 @@ def add_verify(sub: argparse._SubParsersAction) -> None:
 def run_verify(args: argparse.Namespace, session: Session) -> int:
     import numpy as np
 
-    from ..pmp import verify
     from ..problem import load_problem
 
     problem = load_problem(args.problem)
+    from ..compare import pmp_dict
+    from ..pmp import verify
+
     session.settings = {"tol": args.tol, "method": args.method}
     solution = _pmp_solution(problem, args.method)
     report = verify(problem, solution, tol=args.tol)
@@ -66,14 +68,16 @@ def run_verify(args: argparse.Namespace, session: Session) -> int:
             args.method: {
                 "tf": report.tf,
                 "switch_times": report.switch_times,
-                "pmp": report.to_dict(samples=False),
+                "pmp": pmp_dict(report),
             },
         }
     )
     session.write()
     if args.out:
         use_agg()
-        path = save_figure(report.plot(), args.out, f"{problem.name}_{args.method}_pmp", args.format)
+        path = save_figure(
+            report.plot(), args.out, f"{problem.name}_{args.method}_pmp", args.format
+        )
         print(f"figure: {path}")
     return 1 if args.strict and not report.satisfied else 0
 
@@ -134,12 +138,14 @@ def _table1_row(problem: Any, report: Any, paper: str) -> list[str]:
 
 
 def run_table1(args: argparse.Namespace, session: Session) -> int:
-    from tabulate import tabulate
-
-    from ..pmp import verify
     from ..problem import load_problems
 
     problems = load_problems([args.suite])
+    from tabulate import tabulate
+
+    from ..compare import pmp_dict
+    from ..pmp import verify
+
     session.settings = {"tol": args.tol}
     rows = []
     for i, problem in enumerate(problems, start=1):
@@ -148,7 +154,7 @@ def run_table1(args: argparse.Namespace, session: Session) -> int:
         paper = paper_verdict(problem)
         rows.append(_table1_row(problem, report, paper))
         session.add(
-            {"problem": problem.to_dict(), "paper": paper, "pmp": report.to_dict(samples=False)}
+            {"problem": problem.to_dict(), "paper": paper, "pmp": pmp_dict(report)}
         )
     headers = [
         "case",

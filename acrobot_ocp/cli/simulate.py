@@ -101,12 +101,13 @@ def _print_trajectory(problem: Any, traj: Any, balance: bool) -> None:
 def run_simulate(args: argparse.Namespace, session: Session) -> int:
     import math
 
-    from ..problem import load_problem
-    from ..simulate import simulate
-
     if args.animate and not args.out:
         raise CliError("--animate needs --out DIR (the folder of the GIF)")
+    from ..problem import load_problem
+
     problem = load_problem(args.problem)
+    from ..simulate import simulate
+
     session.settings = {"law": args.law, "balance": args.balance, "max_time": args.max_time}
     traj = simulate(problem, law=args.law, balance=args.balance or None, max_time=args.max_time)
     _print_trajectory(problem, traj, args.balance)

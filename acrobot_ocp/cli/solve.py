@@ -68,13 +68,14 @@ def _print_result(problem: Any, traj: Any, result: Any, gap: float) -> None:
 
 
 def run_solve(args: argparse.Namespace, session: Session) -> int:
-    from ..ocp import solve_min_time
     from ..problem import load_problem
-    from ..simulate import simulate
 
     problem, n = with_direct_settings(load_problem(args.problem), args.N)
     session.settings = {"direct": dict(problem.section("direct"))}
     check_not_reached(problem)
+    from ..ocp import solve_min_time  # the solvers load once the input is known to be good
+    from ..simulate import simulate
+
     traj = simulate(problem, balance=False)
     feedback = {"tf": traj.tf, "switch_times": traj.switch_times, "reason": traj.reason}
     if not traj.success:
