@@ -15,6 +15,7 @@ Nothing heavy is imported until a verb runs, so ``--help`` and ``--version`` ans
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -89,8 +90,21 @@ def _run_verb(args: argparse.Namespace, session: Session) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``acrobot-ocp``; returns the exit status."""
-    argv = list(sys.argv[1:] if argv is None else argv)
+    """Entry point of ``acrobot-ocp``; returns the exit status.
+
+    ``argv`` defaults to the process's command line. Called that way (as the program), an
+    interrupted run ends the process at once after its JSON is written, without the
+    interpreter's teardown of the solvers' objects, which can take a second or more.
+    """
+    status = _main(list(sys.argv[1:] if argv is None else argv))
+    if status == 130 and argv is None:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(130)
+    return status
+
+
+def _main(argv: list[str]) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
     if args.verb is None:

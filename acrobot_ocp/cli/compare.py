@@ -59,6 +59,7 @@ def run_compare(args: argparse.Namespace, session: Session) -> int:
     for i, problem in enumerate(problems, start=1):
         say(f"[{i}/{len(problems)}] {problem.name} ...")
         case = compare_case(problem, seed=args.seed)
+        check_interrupted()  # a case of interrupted solves is not finished: never recorded
         cases.append(case)
         session.add(case.to_dict())  # written after every case: an interrupt keeps them
         if args.out:

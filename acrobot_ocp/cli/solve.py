@@ -73,6 +73,7 @@ def run_solve(args: argparse.Namespace, session: Session) -> int:
     problem, n = with_direct_settings(load_problem(args.problem), args.N)
     session.settings = {"direct": dict(problem.section("direct"))}
     check_not_reached(problem)
+    from ..interrupts import check_interrupted
     from ..ocp import solve_min_time  # the solvers load once the input is known to be good
     from ..simulate import simulate
 
@@ -86,6 +87,7 @@ def run_solve(args: argparse.Namespace, session: Session) -> int:
     # Until the solve returns, an interrupted run keeps the feedback part.
     session.top["unfinished"] = {"problem": problem.to_dict(), "feedback": feedback}
     result = solve_min_time(problem, traj, N=n)
+    check_interrupted()  # a result of interrupted solves is not a result: never recorded
     del session.top["unfinished"]
     gap = 100.0 * (traj.tf - result.tf) / traj.tf
     _print_result(problem, traj, result, gap)
