@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -128,3 +129,78 @@ def test_failed_direct_start_is_retried_from_the_optimal_solution(monkeypatch):
     # 2.3948819011 s by the switch falling inside an interval.
     assert case.direct.tf == pytest.approx(2.394985, abs=1e-6)
     assert case.optimal.tf < case.direct.tf
+
+
+def test_a_stage_that_raises_is_recorded_not_raised(monkeypatch):
+    """``compare_case`` promises failures as data: a stage's exception ends in the message."""
+    import acrobot_ocp.compare as compare
+
+    def broken_refine(*args, **kwargs):
+        raise RuntimeError("Ill-posed problem detected")
+
+    monkeypatch.setattr(compare, "refine", broken_refine)
+    case = compare_case(load_problem("table1_case3.toml"), N=30)
+    assert case.status == "partial" and case.optimal is None
+    assert "optimal raised RuntimeError: Ill-posed problem detected" in case.message
+    assert case.direct is not None and case.feedback.success  # the stages before it are kept
+    s = case.summary()
+    assert np.isnan(s["tf_optimal"]) and np.isnan(s["gap_percent"])
+    table = Comparison((case,)).table()
+    assert "table1_case3" in table
+    doc = json.loads(json.dumps(Comparison((case,)).to_dict()))
+    assert doc["cases"][0]["optimal"] is None
+    assert doc["cases"][0]["feedback"]["pmp"]["checks"] == "complete"
+    assert doc["cases"][0]["gap_percent"] is None or np.isnan(doc["cases"][0]["gap_percent"])
+
+
+#: A case the energy law cannot finish: at the hanging rest with no kick (delta = 0) it stays
+#: there. Its direct and optimal problems are well posed; the settings keep them short.
+NO_KICK = """name = "rest_no_kick"
+z0 = ["pi", 0.0, 0.0, 0.0]
+beta = 4.0
+delta = 0.0
+[direct]
+N = 30
+max_iter = 100
+[optimal]
+n_starts = 0
+max_rounds = 0
+"""
+
+
+@pytest.mark.heavy
+def test_mixed_suite_completes_the_other_cases(tmp_path):
+    """(case 3, a case the feedback law cannot finish, case 2): the other two are computed,
+    every row printed, every case in the JSON, exit 1 naming the failed case."""
+    (tmp_path / "no_kick.toml").write_text(NO_KICK)
+    problems = Path(__file__).resolve().parents[1] / "problems"
+    for name in ("table1_case3.toml", "table1_case2.toml"):
+        (tmp_path / name).write_text((problems / name).read_text())
+    (tmp_path / "suite.toml").write_text(
+        'cases = ["table1_case3.toml", "no_kick.toml", "table1_case2.toml"]\n'
+    )
+    js = tmp_path / "mixed.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "acrobot_ocp.cli", "compare", "suite.toml", "--json", str(js)],
+        capture_output=True,
+        text=True,
+        timeout=1800,
+        check=False,
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 1, proc.stderr[-3000:]
+    assert "Traceback" not in proc.stderr
+    rows = [line for line in proc.stdout.splitlines() if line.startswith("| ")][1:]
+    assert [r.split("|")[1].strip() for r in rows] == ["case", "table1_case3", "rest_no_kick",
+                                                       "table1_case2"][1:]  # fmt: skip
+    assert "2.3948819011" in proc.stdout  # case 3's optimum, as computed alone
+    assert proc.stderr.strip().splitlines()[-1].endswith("1 of 3 case(s) failed: rest_no_kick")
+    doc = json.loads(js.read_text())
+    assert doc["meta"]["status"] == "complete" and doc["success"] is False
+    cases = {c["problem"]["name"]: c for c in doc["cases"]}
+    assert set(cases) == {"table1_case3", "rest_no_kick", "table1_case2"}
+    assert cases["table1_case3"]["status"] == "ok" and cases["table1_case2"]["status"] == "ok"
+    failed = cases["rest_no_kick"]
+    assert failed["status"] == "partial" and failed["message"].startswith("feedback:")
+    assert failed["direct"] is not None  # attempted from a constant start
+    assert "optimal" in failed  # attempted, recorded whatever its outcome
