@@ -56,7 +56,7 @@ def test_simulate_verb_writes_json_and_figure(tmp_path):
 
 
 def test_simulate_verb_energy_phase_only(tmp_path):
-    proc = run_cli("simulate", "table1_case3.toml", "--out", str(tmp_path))
+    proc = run_cli("simulate", "table1_case3.toml", "--out", str(tmp_path), cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert "reason: reached_surface" in proc.stdout and "switches: 1" in proc.stdout
     assert "catch" not in proc.stdout
@@ -89,3 +89,53 @@ def test_animation_gif(tmp_path):
         assert im.n_frames == 6
     with pytest.raises(ValueError, match="fps"):
         animate(traj, tmp_path / "x.gif", fps=0)
+
+
+def test_animation_of_an_uncaught_balance_is_bounded(tmp_path):
+    """Case 3 swings up at 2.41 s, and the LQR does not catch it before the 300 s limit.
+    Rendering stops a few seconds after the swing-up; the swing-up counts (exit 0), and the
+    output says that the catch failed."""
+    proc = run_cli(
+        "simulate", "table1_case3.toml", "--balance", "--animate", "--out", str(tmp_path),
+        "--fps", "5", "--no-figure",
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert "did not catch" in proc.stdout and "catch: never" in proc.stdout
+    gif = tmp_path / "table1_case3_trajectory.gif"
+    from PIL import Image
+
+    with Image.open(gif) as im:
+        span = (im.n_frames - 1) / 5
+    assert 2.4 < span <= 2.41 + 5.0 + 0.2  # the swing-up and a short tail, not 300 s
+    assert sorted(p.name for p in tmp_path.iterdir()) == [gif.name]  # no partial file left
+    proc = run_cli(
+        "simulate", "table1_case3.toml", "--animate", "--out", str(tmp_path / "b"),
+        "--fps", "5", "--max-duration", "1", "--no-figure",
+    )  # fmt: skip
+    with Image.open(tmp_path / "b" / "table1_case3_trajectory.gif") as im:
+        assert im.n_frames == 6
+
+
+def test_animation_progress_is_reported():
+    traj = simulate(load_problem("table1_case3.toml"))
+    seen = []
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as folder:
+        animate(
+            traj,
+            f"{folder}/p.gif",
+            fps=5,
+            t_max=1.0,
+            dpi=30,
+            progress=lambda i, n: seen.append((i, n)),
+        )
+    assert seen[-1] == (6, 6) and len(seen) == 6
+
+
+def test_version():
+    proc = run_cli("--version")
+    assert proc.returncode == 0
+    from acrobot_ocp import __version__
+
+    assert proc.stdout.strip() == f"acrobot-ocp {__version__}"

@@ -17,7 +17,9 @@ def test_solve_writes_json_and_figure(tmp_path: Path, capsys: pytest.CaptureFixt
     )
     text = capsys.readouterr().out
     assert code == 0, text
-    for word in ("tf =", "status: Solve_Succeeded", "iterations:", "switches:", "gap"):
+    # Which IPOPT status and strategy end a successful solve depends on the machine: only
+    # success is asserted.
+    for word in ("tf =", "success: True", "iterations:", "switches:", "gap"):
         assert word in text
     doc = json.loads(out_json.read_text())
     assert doc["meta"]["settings"] == {"direct": {"N": 50}}
@@ -41,3 +43,17 @@ def test_solve_bad_file_is_one_line_error(tmp_path: Path, capsys: pytest.Capture
     err = capsys.readouterr().err.strip()
     assert err.startswith("acrobot-ocp solve: error:") and "\n" not in err
     assert main(["solve", str(tmp_path / "missing.toml")]) == 2
+
+
+def test_solve_writes_no_figure_unless_asked(tmp_path: Path, monkeypatch, capsys) -> None:
+    """No --out: nothing lands in the current folder; --format svg gives an SVG."""
+    monkeypatch.chdir(tmp_path)
+    assert main(["solve", "table1_case3.toml", "--N", "30"]) in (0, 1)
+    assert list(tmp_path.iterdir()) == []
+    assert "figure:" not in capsys.readouterr().out
+    assert main(["solve", "table1_case3.toml", "--N", "30", "--out", "f", "--format", "svg"]) in (
+        0,
+        1,
+    )
+    svg = tmp_path / "f" / "table1_case3_direct.svg"
+    assert svg.read_text().lstrip().startswith("<?xml")

@@ -134,3 +134,18 @@ def test_verify_direct_method(tmp_path):
     pmp = data["direct"]["pmp"]
     assert pmp["source"] == "direct"
     assert pmp["costate_rel_diff"] is not None
+
+
+def test_table1_matches_the_paper_by_initial_state(tmp_path):
+    """Case 3 alone is still the paper's "No"; a state that is not in the paper gets "-"."""
+    from acrobot_ocp.cli.pmp import paper_verdict
+
+    assert paper_verdict(load_problem("table1_case3.toml")) == "No"
+    assert paper_verdict(load_problem("table1_case1.toml")) == "Yes"
+    other = load_problem("table1_case3.toml").replace(z0=np.array([np.pi, 0.0, 0.3, 0.3]))
+    assert paper_verdict(other) == "-"
+    assert paper_verdict(load_problem("table1_case3.toml").replace(beta=3.0)) == "-"
+    proc = run("table1", "table1_case3.toml")
+    assert proc.returncode == 0, proc.stderr
+    row = next(line for line in proc.stdout.splitlines() if line.startswith("| table1_case3"))
+    assert row.strip().strip("|").split("|")[-1].strip() == "No"
