@@ -61,7 +61,7 @@ SUMMARY_COLUMNS: tuple[str, ...] = (
 )
 
 
-def _fmt_times(times: Sequence[float], digits: int = 4) -> str:
+def _fmt_times(times: Sequence[float] | np.ndarray, digits: int = 4) -> str:
     return "[" + ", ".join(f"{t:.{digits}f}" for t in times) + "]"
 
 

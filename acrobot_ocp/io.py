@@ -142,8 +142,8 @@ def to_data(obj: Any, arrays: list[np.ndarray] | None = None) -> Any:
     if isinstance(obj, np.generic):
         return obj.item()
     if isinstance(obj, tuple) and hasattr(obj, "_fields"):
-        cls = type(obj)
-        return {"__namedtuple__": _type_name(cls), "items": [to_data(v, arrays) for v in obj]}
+        items = [to_data(v, arrays) for v in obj]
+        return {"__namedtuple__": _type_name(type(obj)), "items": items}
     if isinstance(obj, tuple):
         return {"__tuple__": [to_data(v, arrays) for v in obj]}
     if isinstance(obj, list):
@@ -229,7 +229,7 @@ def from_data(data: Any, arrays: Mapping[str, np.ndarray] | None = None) -> Any:
         return _problem_from_description(data["__problem__"])
     if "__dataclass__" in data:
         cls = _package_class(data["__dataclass__"])
-        obj = object.__new__(cls)
+        obj: Any = object.__new__(cls)
         # Restored as saved: the values were validated when the result was made, and a
         # frozen dataclass is filled the same way its own __post_init__ would.
         for name, value in data["fields"].items():
@@ -264,11 +264,9 @@ def save(result: Any, path: str | Path) -> Path:
     elif path.suffix == ".npz":
         arrays: list[np.ndarray] = []
         tree = to_data(result, arrays)
-        np.savez(
-            path,
-            __tree__=np.array(json.dumps({"acrobot_ocp": _FORMAT, "result": tree})),
-            **{f"a{i}": a for i, a in enumerate(arrays)},
-        )
+        payload: dict[str, Any] = {f"a{i}": a for i, a in enumerate(arrays)}
+        payload["__tree__"] = np.array(json.dumps({"acrobot_ocp": _FORMAT, "result": tree}))
+        np.savez(path, **payload)
     else:
         raise ValueError(f"{path}: result files end in .json or .npz")
     return path

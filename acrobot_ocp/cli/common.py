@@ -189,10 +189,10 @@ def versions() -> dict[str, str]:
     import casadi
     import numpy
 
-    from .. import __version__
+    package = sys.modules[__name__.rsplit(".", 2)[0]]
 
     return {
-        "acrobot_ocp": __version__,
+        "acrobot_ocp": str(getattr(package, "__version__", "unknown")),
         "casadi": casadi.__version__,
         "ipopt": _ipopt_version(),
         "numpy": numpy.__version__,

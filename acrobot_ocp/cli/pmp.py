@@ -153,9 +153,7 @@ def run_table1(args: argparse.Namespace, session: Session) -> int:
         report = verify(problem, _pmp_solution(problem, "feedback"), tol=args.tol)
         paper = paper_verdict(problem)
         rows.append(_table1_row(problem, report, paper))
-        session.add(
-            {"problem": problem.to_dict(), "paper": paper, "pmp": pmp_dict(report)}
-        )
+        session.add({"problem": problem.to_dict(), "paper": paper, "pmp": pmp_dict(report)})
     headers = [
         "case",
         "z0",

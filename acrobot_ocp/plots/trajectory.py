@@ -173,7 +173,7 @@ def animate(
     try:
         anim.save(
             str(tmp),
-            writer=PillowWriter(fps=fps),
+            writer=PillowWriter(fps=fps),  # type: ignore[arg-type]  # a float rate works
             dpi=dpi,
             progress_callback=None if progress is None else lambda i, n: progress(i + 1, n),
         )
