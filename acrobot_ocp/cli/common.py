@@ -193,7 +193,7 @@ def versions() -> dict[str, str]:
 
     return {
         "acrobot_ocp": str(getattr(package, "__version__", "unknown")),
-        "casadi": casadi.__version__,
+        "casadi": str(getattr(casadi, "__version__", "unknown")),
         "ipopt": _ipopt_version(),
         "numpy": numpy.__version__,
         "python": platform.python_version(),
