@@ -95,7 +95,7 @@ def _ocp_target(ax: Any, result: Any) -> None:
     s = np.array([float(problem.S(z)) for z in result.z_nodes])
     ax.plot(result.t_nodes, s, ".-", ms=3, lw=1.2, color="C4", label="direct")
     ax.axhline(0.0, color="k", lw=0.8, ls="--", label="target S = 0")
-    ax.set_ylabel(r"$S(z) = \hat E + \epsilon$" if problem.model.nx == 4 else "S(z)")
+    ax.set_ylabel(r"$S(z) = \hat E + \epsilon$ (J)" if problem.model.nx == 4 else "S(z)")
 
 
 def plot_ocp(result: Any, fig: Figure | None = None, reference: Any = None) -> Figure:
