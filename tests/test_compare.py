@@ -88,6 +88,12 @@ def test_cli_compare_writes_json_and_figures(tmp_path):
     assert "2.3948819011" in proc.stdout
     data = json.loads(js.read_text())
     assert data["cases"][0]["gap_percent"] == pytest.approx(0.566, abs=1e-3)
+    meta = data["meta"]
+    assert meta["settings"] == {"direct": {"N": 100}, "optimal": {"seed": 0}}  # as used
+    assert meta["status"] == "complete" and meta["seed"] == 0
+    assert {"acrobot_ocp", "casadi", "ipopt", "numpy", "python", "created"} <= set(meta)
+    assert meta["command"].startswith("acrobot-ocp compare")
+    assert data["units"]["time"] == "s" and data["success"] is True
     assert (out / "table1_case3_compare.png").exists()
 
 

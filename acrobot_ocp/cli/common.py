@@ -28,8 +28,12 @@ __all__ = [
     "add_figure_format",
     "check_output_dir",
     "check_output_file",
+    "int_at_least",
     "non_negative_int",
+    "positive_float",
     "save_figure",
+    "say",
+    "use_agg",
     "versions",
     "write_json_atomic",
 ]

@@ -45,14 +45,19 @@ def run_compare(args: argparse.Namespace, session: Session) -> int:
     from ..problem import load_problems
     from .solve import check_not_reached, with_direct_settings
 
-    problems = []
+    problems, intervals = [], {}
     for problem in load_problems(args.problems or ["table1.toml"]):
-        problem, _ = with_direct_settings(problem, args.N)
+        problem, intervals[problem.name] = with_direct_settings(problem, args.N)
         check_not_reached(problem)
         problems.append(problem)
     from ..compare import Comparison, compare_case  # the solvers, once the input is good
 
-    session.settings = {"N": args.N, "seed": args.seed}
+    # The values used: one N for every case, or the N of each case (from its file).
+    used_n = set(intervals.values())
+    session.settings = {
+        "direct": {"N": used_n.pop() if len(used_n) == 1 else intervals},
+        "optimal": {"seed": args.seed},
+    }
     if args.out:
         use_agg()
     cases = []

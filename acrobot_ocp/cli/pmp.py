@@ -19,9 +19,7 @@ def _pmp_solution(problem: Any, method: str) -> Any:
     if method == "feedback":
         return trajectory
     from ..ocp import solve_min_time
-    from .solve import check_not_reached
 
-    check_not_reached(problem)
     return solve_min_time(problem, guess=trajectory)
 
 
@@ -51,6 +49,10 @@ def run_verify(args: argparse.Namespace, session: Session) -> int:
     from ..problem import load_problem
 
     problem = load_problem(args.problem)
+    if args.method == "direct":
+        from .solve import check_not_reached
+
+        check_not_reached(problem)
     from ..compare import pmp_dict
     from ..pmp import verify
 
