@@ -24,7 +24,7 @@ from typing import NoReturn
 
 from .common import CliError, Session, check_output_dir, check_output_file
 
-__all__ = ["main"]
+__all__ = ["CliError", "main"]
 
 _VERB_MODULES = ("model", "compare", "simulate", "solve", "sweep", "verify", "table1")
 
@@ -126,6 +126,3 @@ def _main(argv: list[str]) -> int:
 def _one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     return text or type(exc).__name__
-
-
-__all__ += ["CliError"]
