@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from ..interrupts import check_interrupted
 from ..ipopt import ipopt_options
 from ..problem import Problem
 from .transcription import Method, _Built, build_nlp
@@ -150,6 +151,7 @@ def solve_once(
     start = time.perf_counter()
     kw = {} if mult is None else {"lam_x0": mult[0], "lam_g0": mult[1]}
     sol = built.solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=np.zeros(n_g), ubg=np.zeros(n_g), **kw)
+    check_interrupted()  # CasADi turns Ctrl-C into a failed solve; it must not be a fallback
     elapsed = time.perf_counter() - start
     st = built.solver.stats()
     status = str(st.get("return_status", "unknown"))

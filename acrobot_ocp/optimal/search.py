@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from ..interrupts import check_interrupted
 from ..parallel import Executor
 from ..problem import Problem
 from .flow import H_COARSE, H_FINE
@@ -127,7 +128,9 @@ class Archive:
     ) -> None:
         """Solve the untried ones of ``candidates`` with ``run`` and record their optima."""
         jobs = self.untried(candidates)
-        self.record([j[0] for j in jobs], run([(j[1], j[2]) for j in jobs]))
+        solutions = run([(j[1], j[2]) for j in jobs])
+        check_interrupted()  # forked workers' solves may have swallowed it
+        self.record([j[0] for j in jobs], solutions)
 
     def best(self) -> dict[str, Any] | None:
         """The entry of the smallest ``tf`` (the first found among equals), or None."""

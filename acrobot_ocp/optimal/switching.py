@@ -20,6 +20,7 @@ import numpy as np
 
 from ..caching import model_cache
 from ..dynamics import ControlAffineModel
+from ..interrupts import check_interrupted
 from ..ipopt import switching_time_ipopt_options
 from ..problem import Problem
 from ..terminal import terminal_constraint
@@ -96,6 +97,7 @@ def _solve_in_box(
     sol = solver(
         x0=centre, p=np.concatenate([problem.z0, controls]), lbx=lb, ubx=ub, lbg=0.0, ubg=0.0
     )
+    check_interrupted()  # CasADi turns Ctrl-C into a failed solve; it must not end a round
     stats = solver.stats()
     d = np.array(sol["x"]).reshape(-1)
     slack = 1e-6 * np.maximum(radius, 1e-9)

@@ -15,6 +15,7 @@ from collections.abc import Generator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from ..interrupts import check_interrupted
 from .backends import PointStream, make_backend
 from .points import ID_COLUMNS, POINT_FUNCTIONS, PointFunction, point_inputs, with_inputs
 from .result import SweepResult, summarise
@@ -99,6 +100,9 @@ def _record_all(
     point_of = {p["id"]: p for p in spec.points}
     written = errors = 0
     for pid, record in stream:
+        # A point whose evaluation overlapped Ctrl-C may carry its artefacts (a solve cut
+        # short): it is dropped, every point finished before stays in the table.
+        check_interrupted()
         if table.header is None:
             if columns is None:
                 extra = tuple(c for c in ("status", "message") if c not in record)
