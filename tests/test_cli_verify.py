@@ -149,3 +149,76 @@ def test_table1_matches_the_paper_by_initial_state(tmp_path):
     assert proc.returncode == 0, proc.stderr
     row = next(line for line in proc.stdout.splitlines() if line.startswith("| table1_case3"))
     assert row.strip().strip("|").split("|")[-1].strip() == "No"
+
+
+@pytest.fixture(scope="module")
+def case3_arcs(tmp_path_factory):
+    """The energy law's own arcs on Table I case 3, as another tool would export them."""
+    problem = load_problem("table1_case3.toml")
+    traj = simulate(problem)
+    arcs = [[a.t0, a.t1, float(a.u)] for a in traj.energy_phase().arcs]
+    folder = tmp_path_factory.mktemp("control")
+    return problem, traj, arcs, folder
+
+
+def _control_file(folder, name: str, arcs, tf: float):
+    path = folder / name
+    path.write_text(json.dumps({"arcs": arcs, "tf": tf, "source": "test"}))
+    return path
+
+
+def test_verify_control_reaches_where_the_arcs_say(case3_arcs):
+    """The feedback arcs re-simulated from the file arrive at the feedback time, on S = 0."""
+    _problem, traj, arcs, folder = case3_arcs
+    control = _control_file(folder, "arcs.json", arcs, traj.tf)
+    out = folder / "arcs_verdict.json"
+    proc = run("verify", "table1_case3.toml", "--control", str(control), "--json", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert "first arrival" in proc.stdout
+    verdict = json.loads(out.read_text())["cases"][0]["control"]
+    assert verdict["reached"] is True and verdict["status"] == "verified"
+    assert verdict["t_reach"] == pytest.approx(traj.tf, abs=1e-8)
+    assert abs(verdict["miss"]) < 1e-8 and verdict["bound_violation"] == 0.0
+    assert verdict["pmp"]["satisfied"] is False  # the energy law is not time-optimal here
+
+
+def test_verify_control_stopped_early_misses(case3_arcs, capsys):
+    """Cut 0.2 s before the arrival: not reached, the miss is the energy still lacking."""
+    _problem, traj, arcs, folder = case3_arcs
+    early = traj.tf - 0.2
+    cut = [[t0, min(t1, early), u] for t0, t1, u in arcs if t0 < early]
+    control = _control_file(folder, "early.json", cut, early)
+    out = folder / "early_verdict.json"
+    argv = ["verify", "table1_case3.toml", "--control", str(control), "--json", str(out)]
+    assert main(argv) == 1
+    assert "target not reached" in capsys.readouterr().out
+    verdict = json.loads(out.read_text())["cases"][0]["control"]
+    assert verdict["reached"] is False and verdict["status"] != "verified"
+    assert verdict["tf_claimed"] == pytest.approx(early, abs=1e-12)
+    assert verdict["miss"] < -1e-3  # still below the surface S = 0, J
+
+
+def test_verify_control_flags_a_bound_violation(case3_arcs, capsys):
+    problem, traj, arcs, folder = case3_arcs
+    strong = [[t0, t1, 1.5 * u] for t0, t1, u in arcs]
+    control = _control_file(folder, "strong.json", strong, traj.tf)
+    out = folder / "strong_verdict.json"
+    argv = ["verify", "table1_case3.toml", "--control", str(control), "--json", str(out)]
+    assert main(argv) == 1
+    capsys.readouterr()
+    verdict = json.loads(out.read_text())["cases"][0]["control"]
+    assert verdict["status"] != "verified"
+    assert verdict["bound_violation"] == pytest.approx(0.5 * problem.beta, rel=1e-9)
+
+
+def test_verify_control_bad_files_are_one_line(case3_arcs, tmp_path):
+    csv = tmp_path / "u.csv"
+    csv.write_text("t,u\n0,4\n1,-4\n")
+    for args in (
+        ["--control", str(csv)],  # a CSV does not say how its samples are held
+        ["--control", str(tmp_path / "missing.json")],
+        ["--control", str(_control_file(tmp_path, "nan.json", [[0, 1, float("nan")]], 1.0))],
+    ):
+        proc = run("verify", "table1_case3.toml", *args)
+        assert proc.returncode == 2, (args, proc.stdout, proc.stderr)
+        assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr

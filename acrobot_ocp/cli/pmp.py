@@ -34,6 +34,25 @@ def add_verify(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("problem", help="problem TOML (path or a name in problems/)")
     p.add_argument("--method", choices=("feedback", "direct"), default="feedback")
+    p.add_argument(
+        "--control",
+        metavar="FILE",
+        help="referee a control computed by another tool instead (CSV or NPZ of times and "
+        "torques, JSON of arcs or of switch times): re-simulated event-exactly, it reports the "
+        "first arrival or the miss at its claimed tf, the bound violation, the PMP verdict",
+    )
+    p.add_argument(
+        "--hold",
+        choices=("zoh", "foh"),
+        help="how a CSV/NPZ control is held between its times (required for CSV)",
+    )
+    p.add_argument("--tf", type=positive_float, help="the claimed final time of the control, s")
+    p.add_argument(
+        "--optimum",
+        type=positive_float,
+        metavar="TF",
+        help="the optimal time to state the control's gap against, s (default: none)",
+    )
     p.add_argument("--tol", type=positive_float, default=1e-6, help="tolerance of the verdict")
     p.add_argument("--json", metavar="FILE", help="write the report as JSON")
     p.add_argument("--out", metavar="DIR", help="write the switching-function/H figure here")
@@ -49,6 +68,8 @@ def run_verify(args: argparse.Namespace, session: Session) -> int:
     from ..problem import load_problem
 
     problem = load_problem(args.problem)
+    if args.control is not None:
+        return _run_referee(args, session, problem)
     if args.method == "direct":
         from .solve import check_not_reached
 
@@ -82,6 +103,27 @@ def run_verify(args: argparse.Namespace, session: Session) -> int:
         )
         print(f"figure: {path}")
     return 1 if args.strict and not report.satisfied else 0
+
+
+def _run_referee(args: argparse.Namespace, session: Session, problem: Any) -> int:
+    """``verify --control FILE``: the verdict on another tool's control; exit 1 when it does
+    not reach the target or violates the bound (``--strict``: also when PMP fails)."""
+    from ..external import load_control
+    from ..referee import verify_control
+
+    control = load_control(args.control, hold=args.hold, beta=problem.beta, tf=args.tf)
+    session.settings = {"tol": args.tol, "control": str(args.control), "hold": args.hold}
+    verdict = verify_control(problem, control, optimum=args.optimum, tol=args.tol)
+    print(f"{problem.name}: control {args.control} ({control.kind})")
+    print(verdict.summary())
+    session.add({"problem": problem.to_dict(), "control": verdict.to_dict()})
+    session.write()
+    if args.out:
+        use_agg()
+        path = save_figure(verdict.plot(), args.out, f"{problem.name}_control", args.format)
+        print(f"figure: {path}")
+    failed = not verdict.verified or (args.strict and not (verdict.pmp and verdict.pmp.satisfied))
+    return 1 if failed else 0
 
 
 #: The paper's own verdict in Table I ("does the switching function match?"), keyed by the

@@ -32,6 +32,11 @@ def add_sweep(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--figures", action="store_true", help="also write the sweep's figures to DIR")
     add_figure_format(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.add_argument(
+        "--retry-errors",
+        action="store_true",
+        help="compute again the points whose earlier evaluation raised (rows with status error)",
+    )
 
 
 def _print_summary(result: Any) -> None:
@@ -94,6 +99,7 @@ def run_sweep(args: argparse.Namespace, session: Session) -> int:
             workers=args.workers,
             scheduler=args.scheduler,
             progress=not args.no_progress,
+            retry_errors=args.retry_errors,
         )
     except ImportError as exc:
         print(f"acrobot-ocp sweep: error: {exc}", file=sys.stderr)
@@ -110,4 +116,11 @@ def run_sweep(args: argparse.Namespace, session: Session) -> int:
     _print_summary(result)
     if args.figures and result.records:
         _write_figures(result, out, args.format)
+    if result.n_errors:
+        print(
+            f"acrobot-ocp sweep: {result.n_errors} point(s) raised (status error in "
+            f"{result.path}); --retry-errors computes them again",
+            file=sys.stderr,
+        )
+        return 1
     return 0 if result.status == "complete" else 1
