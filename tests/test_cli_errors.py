@@ -30,7 +30,7 @@ FILES = {
     "zero_eps.toml": 'z0 = ["pi", 0.0, 0.5, 0.5]\nbeta = 4.0\neps = 0.0\n',
     "huge_eps.toml": 'z0 = ["pi", 0.0, 0.5, 0.5]\nbeta = 4.0\neps = 1000.0\n',
     "big_delta.toml": 'z0 = ["pi", 0.0, 0.5, 0.5]\nbeta = 4.0\ndelta = 5.0\n',
-    "small_beta.toml": 'z0 = ["pi", 0.0, 0.5, 0.5]\nbeta = 0.005\n',
+    "small_beta.toml": 'z0 = ["pi", 0.0, 0.5, 0.5]\nbeta = 0.005\ndelta = 0.01\n',
     "no_z0.toml": "beta = 4.0\n",
     "no_beta.toml": 'z0 = ["pi", 0.0, 0.5, 0.5]\n',
     "short_z0.toml": 'z0 = ["pi", 0.0, 0.5]\nbeta = 4.0\n',
@@ -136,8 +136,8 @@ CATALOGUE = [
     ("direct-tol-negative", ["solve", "{w}/neg_tol.toml"], "tol"),
     ("direct-N-fraction", ["solve", "{w}/frac_N.toml"], "N"),
     ("direct-N-word", ["solve", "{w}/word_N.toml"], "N"),
-    # a torque bound below the default kick: the message is about beta, which the user wrote
-    ("beta-below-default-delta", ["simulate", "{w}/small_beta.toml"], "beta"),
+    # a kick above the torque bound, both written (without a delta the kick follows beta)
+    ("delta-above-beta", ["simulate", "{w}/small_beta.toml"], "delta"),
 ]
 
 
