@@ -6,8 +6,16 @@ Three back ends are produced from the same sympy expressions:
 * **NumPy** callables, vectorised over a batch ``(n, 4)`` of states, and scalar ``math``
   callables for the single-state calls an ODE right-hand side makes;
 * optional **compiled C** through CasADi's code generator and the system C compiler, cached
-  on disk under a hash of the generated functions (which contain the parameter values), with
-  a fallback (and a warning) to the uncompiled functions when no compiler is found.
+  on disk under a hash of the generated functions, with a fallback (and a warning) to the
+  uncompiled functions when no compiler is found.
+
+The parameters are run-time inputs wherever code is compiled: :func:`parametric_functions`
+takes the parameter vector ``p = (c1, c2, c3, c4, c5, g)`` (and ``b1, b2`` for a damped
+model) as a last input, so one compiled library serves every model of a machine. The SX
+functions bound to one model (``ModelFunctions.casadi``) keep the numbers folded in: they
+are the same expressions as before parameters became inputs, and inlined into the solvers'
+graphs they cost no extra operation. The NumPy and scalar back ends bind the numbers to the
+lambdified expressions, which are generated once per process for every model.
 """
 
 from __future__ import annotations
@@ -22,7 +30,7 @@ import sys
 import tempfile
 import warnings
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import casadi as ca
@@ -37,8 +45,12 @@ __all__ = [
     "FUNCTION_NAMES",
     "ModelFunctions",
     "cache_dir",
+    "compile_count",
     "compile_functions",
     "generate",
+    "parameter_names",
+    "parameter_vector",
+    "parametric_functions",
 ]
 
 #: The functions every back end provides, with their sympy sources in :class:`SymbolicModel`.
@@ -98,7 +110,26 @@ def _constants(params: AcrobotParams) -> tuple[float, ...]:
     return (params.c1, params.c2, params.c3, params.c4, params.c5, params.g, params.b1, params.b2)
 
 
-def _casadi_function(name: str, params: AcrobotParams) -> ca.Function:
+def parameter_names(damped: bool) -> tuple[str, ...]:
+    """Names of the entries of the parameter vector ``p`` of :func:`parametric_functions`.
+
+    An undamped model has ``b1 = b2 = 0`` folded into its code (the damping terms vanish from
+    the expressions), a damped one takes them as the last two entries.
+    """
+    names = ("c1", "c2", "c3", "c4", "c5", "g")
+    return (*names, "b1", "b2") if damped else names
+
+
+def parameter_vector(params: AcrobotParams) -> np.ndarray:
+    """The run-time parameter vector ``p`` of one model (see :func:`parameter_names`)."""
+    return np.array(_constants(params)[: len(parameter_names(params.damped))], dtype=float)
+
+
+def _casadi_function(
+    name: str, constants: Sequence[float | ca.SX], p: ca.SX | None = None
+) -> ca.Function:
+    """The SX function ``name`` with the constants given as numbers, or as entries of ``p``
+    (then a last input of the function)."""
     fn, shape = _lambdified(name, "casadi")
     z = ca.SX.sym("z", 4)
     inputs = [z]
@@ -107,12 +138,42 @@ def _casadi_function(name: str, params: AcrobotParams) -> ca.Function:
         lam = ca.SX.sym("lam", 4)
         inputs.append(lam)
         zs += [lam[i] for i in range(4)]
-    flat = [ca.SX(e) if not isinstance(e, ca.SX) else e for e in fn(*zs, *_constants(params))]
+    names = ["z", "lam"][: len(inputs)]
+    if p is not None:
+        inputs.append(p)
+        names.append("p")
+    flat = [ca.SX(e) if not isinstance(e, ca.SX) else e for e in fn(*zs, *constants)]
     # sympy flattens row-major, CasADi reshapes column-major: build transposed and transpose.
     rows, cols = (shape[0], 1) if len(shape) == 1 else shape
     out = ca.reshape(ca.vertcat(*flat), cols, rows).T
-    names = ["z", "lam"][: len(inputs)]
     return ca.Function(name, inputs, [out], names, [name])
+
+
+@model_cache(maxsize=2)
+def parametric_functions(damped: bool) -> dict[str, ca.Function]:
+    """The model functions with the parameters as a last input ``p`` (one set per process).
+
+    Parameters
+    ----------
+    damped : bool
+        Whether ``p`` carries the damping ``b1, b2`` (see :func:`parameter_names`); an
+        undamped model's code has them folded to zero.
+
+    Returns
+    -------
+    dict of str to casadi.Function
+        ``f(z, p)``, ``jac_f(z, p)``, ..., ``lam_f_zz(z, lam, p)``: the functions of
+        :data:`FUNCTION_NAMES`, the same expressions as the bound ones of
+        :class:`ModelFunctions` with the numbers left symbolic. Solvers build their compiled
+        integrators from these, so the compiled code does not depend on the model.
+    """
+    p = ca.SX.sym("p", len(parameter_names(damped)))
+    # The same arguments in the same order as a bound function's numbers: the expression
+    # graph is the bound one's, evaluated at run time.
+    constants: list[float | ca.SX] = [p[i] for i in range(p.numel())]
+    if not damped:
+        constants += [0.0, 0.0]
+    return {name: _casadi_function(name, constants, p) for name in FUNCTION_NAMES}
 
 
 def _numpy_function(name: str, params: AcrobotParams) -> Callable[..., np.ndarray]:
@@ -154,21 +215,28 @@ class ModelFunctions:
     ----------
     casadi : dict of str to casadi.Function
         SX functions ``f(z)``, ``jac_f(z)``, ``energy(z)``, ``chi(z)``, ``grad_S(z)``,
-        ``hess_S(z)``, ``lam_f_zz(z, lam)``; each accepts ``4 x n`` matrices (CasADi maps
-        over columns).
+        ``hess_S(z)``, ``lam_f_zz(z, lam)`` with the model's numbers folded in; each accepts
+        ``4 x n`` matrices (CasADi maps over columns).
     numpy : dict of str to callable
         Batch callables on ``(n, 4)`` arrays.
     math : dict of str to callable
         Single-state callables returning arrays of the function's shape.
     compiled : dict of str to casadi.Function or None
-        The same functions compiled to C and loaded with :func:`casadi.external`, when
-        requested and a compiler is available.
+        The same functions, calling the compiled C library of :func:`parametric_functions`
+        with this model's parameter vector, when requested and a compiler is available.
+    parametric : dict of str to casadi.Function
+        The functions with the parameter vector as a last input (see
+        :func:`parametric_functions`); shared by every model with the same damping.
+    p : numpy.ndarray
+        This model's parameter vector (see :func:`parameter_vector`).
     """
 
     casadi: dict[str, ca.Function]
     numpy: dict[str, Callable[..., np.ndarray]]
     math: dict[str, Callable[..., np.ndarray]]
     compiled: dict[str, ca.Function] | None = None
+    parametric: dict[str, ca.Function] = field(default_factory=dict)
+    p: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 def _compiler() -> str | None:
@@ -190,9 +258,10 @@ def compile_functions(
     Parameters
     ----------
     functions : dict of str to casadi.Function
-        The functions to compile. The cache key hashes their serialisation (which contains
-        the numeric parameters), the CasADi version, the compiler, its optimisation flag and
-        the platform.
+        The functions to compile. The cache key hashes their serialisation, the CasADi
+        version, the compiler, its optimisation flag and the platform; functions that take
+        the model parameters as an input (:func:`parametric_functions`) give one library
+        for every model.
     directory : Path, optional
         Cache directory; default :func:`cache_dir`.
     tag : str
@@ -213,8 +282,8 @@ def compile_functions(
         warnings.warn("no C compiler found: using the uncompiled functions", stacklevel=2)
         return None
     directory = Path(directory) if directory is not None else cache_dir()
-    # Everything that changes the library: the code (serialised functions, with the numeric
-    # parameters), the generator, the compiler and its flags, the machine.
+    # Everything that changes the library: the code (serialised functions), the generator,
+    # the compiler and its flags, the machine.
     digest = hashlib.sha256(
         "|".join(
             (
@@ -263,9 +332,20 @@ def _file_lock(path: Path) -> Iterator[None]:
             fcntl.flock(handle, fcntl.LOCK_UN)
 
 
+_COMPILES = [0]
+
+
+def compile_count() -> int:
+    """How many C libraries this process has compiled (cache misses of
+    :func:`compile_functions`): what a sweep over model parameters must not increase after
+    its first point."""
+    return _COMPILES[0]
+
+
 def _build(
     functions: dict[str, ca.Function], cc: str, optimization: str, directory: Path, lib: Path
 ) -> bool:
+    _COMPILES[0] += 1
     with tempfile.TemporaryDirectory(dir=directory) as tmp:
         source = Path(tmp) / f"{lib.stem}.c"
         gen = ca.CodeGenerator(source.name, {"with_header": False})
@@ -291,20 +371,36 @@ def _build(
     return True
 
 
+def _bound_compiled(library: dict[str, ca.Function], p: np.ndarray) -> dict[str, ca.Function]:
+    """The compiled parametric functions with their last input (``p``) bound to ``p``."""
+    out = {}
+    for name, ext in library.items():
+        names = ext.name_in()[:-1]
+        args = [ca.MX.sym(n, ext.size1_in(i), ext.size2_in(i)) for i, n in enumerate(names)]
+        out[name] = ca.Function(name, args, [ext(*args, ca.DM(p))], names, ext.name_out())
+    return out
+
+
 def generate(params: AcrobotParams, *, compiled: bool = False) -> ModelFunctions:
     """Generate every back end of the model for one parameter set.
 
     Parameters
     ----------
     params : AcrobotParams
-        The physical parameters (substituted as numbers into the generated code).
+        The physical parameters: folded into the bound SX functions, bound to the NumPy and
+        scalar back ends, and passed as the run-time input ``p`` of the compiled library.
     compiled : bool
-        Also compile the CasADi functions to C (cached on disk).
+        Also provide the functions compiled to C (one library per machine, cached on disk).
     """
-    cas = {name: _casadi_function(name, params) for name in FUNCTION_NAMES}
+    consts = _constants(params)
+    parametric = parametric_functions(params.damped)
+    p = parameter_vector(params)
+    library = compile_functions(parametric, tag="acrobot_model") if compiled else None
     return ModelFunctions(
-        casadi=cas,
+        casadi={name: _casadi_function(name, consts) for name in FUNCTION_NAMES},
         numpy={name: _numpy_function(name, params) for name in FUNCTION_NAMES},
         math={name: _math_function(name, params) for name in FUNCTION_NAMES},
-        compiled=compile_functions(cas) if compiled else None,
+        compiled=None if library is None else _bound_compiled(library, p),
+        parametric=parametric,
+        p=p,
     )

@@ -7,13 +7,19 @@ each method accepts one state of shape ``(4,)`` or a batch of shape ``(n, 4)``.
 Any other control-affine model used with the solvers (for instance the double integrator of
 :mod:`acrobot_ocp.reference`) offers the same small interface: ``nx``, ``b``, ``f``,
 ``jac_f``, ``casadi["f"]``, ``casadi["jac_f"]`` and ``terminal_function(eps)``.
+
+Compiled solvers build their code from :func:`parametric_model`: the model's functions with
+its parameters as a run-time input, keyed by what the code depends on (for the acrobot: only
+whether it is damped), so that a model built from new parameters reuses every compiled
+library and every cached integrator built from them.
 """
 
 from __future__ import annotations
 
+from collections.abc import Hashable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import casadi as ca
 import numpy as np
@@ -22,7 +28,14 @@ from .caching import model_cache
 from .codegen import ModelFunctions, generate
 from .params import AcrobotParams, load_model
 
-__all__ = ["Acrobot", "ControlAffineModel", "as_state", "make_acrobot"]
+__all__ = [
+    "Acrobot",
+    "ControlAffineModel",
+    "ParametricModel",
+    "as_state",
+    "make_acrobot",
+    "parametric_model",
+]
 
 
 class ControlAffineModel(Protocol):
@@ -118,6 +131,23 @@ class Acrobot:
         return self.functions.compiled
 
     @property
+    def parametric(self) -> dict[str, ca.Function]:
+        """The CasADi functions with the parameter vector as a last input, ``f(z, p)``, ...
+        (see :func:`~acrobot_ocp.codegen.parametric_functions`)."""
+        return self.functions.parametric
+
+    @property
+    def parameter_vector(self) -> np.ndarray:
+        """This model's ``p`` for :attr:`parametric` (see
+        :func:`~acrobot_ocp.codegen.parameter_names`)."""
+        return self.functions.p.copy()
+
+    @property
+    def structure_key(self) -> Hashable:
+        """What the :attr:`parametric` functions depend on: equal keys, the same code."""
+        return ("acrobot", self.params.damped)
+
+    @property
     def E_uu(self) -> float:
         """Energy of the upright equilibrium ``(c4 + c5) g``, J."""
         p = self.params
@@ -199,6 +229,63 @@ class Acrobot:
         """CasADi function ``z -> S(z)`` of the surface ``Ehat + eps = 0``."""
         z = ca.SX.sym("z", 4)
         return ca.Function("S", [z], [self.casadi["energy"](z) - self.E_uu + eps], ["z"], ["S"])
+
+
+@dataclass(frozen=True, eq=False)
+class ParametricModel:
+    """The parts of a model that compiled code is built from, and the numbers it is called with.
+
+    Attributes
+    ----------
+    functions : dict of str to casadi.Function
+        ``f(z, p)`` and ``jac_f(z, p)``.
+    p : numpy.ndarray
+        The model's parameter vector (empty for a model without parameters).
+    nx : int
+        State dimension.
+    b : numpy.ndarray
+        Input vector.
+    key : Hashable
+        Equal for models whose ``functions`` are the same code.
+    """
+
+    functions: dict[str, ca.Function] = field(repr=False)
+    p: np.ndarray
+    nx: int
+    b: np.ndarray
+    key: Hashable
+
+    @property
+    def cache_key(self) -> Hashable:
+        """Caches of compiled code key on the code, not on the numbers (see
+        :mod:`acrobot_ocp.caching`)."""
+        return self.key
+
+    @property
+    def p_dm(self) -> ca.DM:
+        return ca.DM(self.p)
+
+
+def _with_empty_p(fn: ca.Function) -> ca.Function:
+    """``fn(z)`` as ``fn(z, p)`` with an empty ``p``: the shape of a parametric function."""
+    z, p = ca.SX.sym("z", fn.size1_in(0)), ca.SX.sym("p", 0)
+    return ca.Function(fn.name(), [z, p], [fn(z)], ["z", "p"], fn.name_out())
+
+
+def parametric_model(model: Any) -> ParametricModel:
+    """The parametric view of a control-affine model, for building compiled integrators.
+
+    An :class:`Acrobot` gives its :attr:`~Acrobot.parametric` functions, keyed by its
+    :attr:`~Acrobot.structure_key`; any other :class:`ControlAffineModel` (no parameter
+    vector) gives its ``casadi`` functions with an empty ``p``, keyed by the model itself.
+    """
+    nx, b = int(model.nx), np.asarray(model.b, dtype=float)
+    parametric = getattr(model, "parametric", None)
+    if parametric is not None:
+        fns = {k: parametric[k] for k in ("f", "jac_f")}
+        return ParametricModel(fns, model.parameter_vector, nx, b, model.structure_key)
+    fns = {k: _with_empty_p(model.casadi[k]) for k in ("f", "jac_f")}
+    return ParametricModel(fns, np.zeros(0), nx, b, ("model", model.cache_key))
 
 
 @model_cache(maxsize=16)

@@ -6,13 +6,15 @@ The NLP is built once per (model, N, method, options) and cached; ``z0``, ``beta
 and the scalings are NLP parameters, so one built solver serves every problem of a suite.
 
 With RK4 the exact derivatives are assembled from blocks of one interval (the step, its
-Jacobian, the Hessian of ``mu^T step``: small SX functions compiled to C once per model and
-cached on disk, evaluated over the intervals with ``map``) rather than by differentiating
-the whole expanded NLP, which is much slower to build and to evaluate.
+Jacobian, the Hessian of ``mu^T step``: small SX functions that take the model's parameter
+vector as an input, compiled to C once per machine and cached on disk, evaluated over the
+intervals with ``map``) rather than by differentiating the whole expanded NLP, which is
+much slower to build and to evaluate.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -20,7 +22,7 @@ import casadi as ca
 import numpy as np
 
 from ..caching import model_cache
-from ..dynamics import ControlAffineModel
+from ..dynamics import ControlAffineModel, ParametricModel, parametric_model
 
 __all__ = ["CVODES", "RK4", "Method", "build_nlp", "terminal_in_eps"]
 
@@ -32,9 +34,10 @@ class RK4:
 
     The step, its Jacobian and the Hessian of ``mu^T step`` are small SX functions of one
     interval, evaluated over all intervals with ``map``; the exact Hessian of the NLP is
-    assembled from them. With ``compiled`` (default) they are compiled to C once per model
-    and ``substeps`` (cached on disk, see :func:`acrobot_ocp.codegen.compile_functions`;
-    CasADi's virtual machine when no C compiler is available).
+    assembled from them. With ``compiled`` (default) they are compiled to C once per
+    ``substeps`` for every model, the parameters being an input (cached on disk, see
+    :func:`acrobot_ocp.codegen.compile_functions`; CasADi's virtual machine when no C
+    compiler is available).
     """
 
     substeps: int = 4
@@ -77,7 +80,7 @@ class _Built:
     # Layout of p = [z0 (nx), beta, eps, T_ref, D (nx), rho].
 
 
-def _rk4_step(f: ca.Function, b: ca.DM, z: Any, u: Any, h: Any, substeps: int) -> Any:
+def _rk4_step(f: Callable[[Any], Any], b: ca.DM, z: Any, u: Any, h: Any, substeps: int) -> Any:
     """``substeps`` classic RK4 steps of ``zdot = f(z) + b u`` over the time ``h``."""
     dt = h / substeps
     for _ in range(substeps):
@@ -123,41 +126,50 @@ def terminal_in_eps(model: ControlAffineModel) -> bool:
 def _interval_functions(model: ControlAffineModel, substeps: int, compiled: bool) -> dict:
     """Per-interval SX functions of one RK4 step in the scaled variables, maybe compiled to C.
 
-    With ``x = (zs, v, s)`` (scaled state, scaled control, scaled horizon) and
-    ``q = (beta, c, D)`` (``c = T_ref / N``), ``phi(x, q) = F(D zs, beta v, c s) / D`` is the
-    scaled end state of the interval; ``phi_jac`` its dense Jacobian in ``x`` (column-major),
-    ``phi_hess`` the upper triangle (row-major order of ``numpy.triu_indices``) of the Hessian
-    of ``mu^T phi`` in ``x``. They do not depend on N, so one compiled library (cached on disk
-    by :func:`acrobot_ocp.codegen.compile_functions`) serves every grid.
+    With ``x = (zs, v, s)`` (scaled state, scaled control, scaled horizon),
+    ``q = (beta, c, D)`` (``c = T_ref / N``) and the model's parameter vector ``p``,
+    ``phi(x, q, p) = F(D zs, beta v, c s) / D`` is the scaled end state of the interval;
+    ``phi_jac`` its dense Jacobian in ``x`` (column-major), ``phi_hess`` the upper triangle
+    (row-major order of ``numpy.triu_indices``) of the Hessian of ``mu^T phi`` in ``x``. They
+    depend neither on N nor on the model's numbers, so one compiled library (cached on disk by
+    :func:`acrobot_ocp.codegen.compile_functions`) serves every grid and every parameter set
+    (see :func:`~acrobot_ocp.dynamics.parametric_model`).
     """
-    return dict(_interval_functions_cached(model, substeps, compiled))
+    return dict(_interval_functions_cached(parametric_model(model), substeps, compiled))
 
 
 @model_cache(maxsize=32)
 def _interval_functions_cached(
-    model: ControlAffineModel, substeps: int, compiled: bool
+    model: ParametricModel, substeps: int, compiled: bool
 ) -> tuple[tuple[str, ca.Function], ...]:
     nx = model.nx
-    f = model.casadi["f"]
-    b = ca.DM(np.asarray(model.b, dtype=float))
+    fp = model.functions["f"]
+    b = ca.DM(model.b)
     x = ca.SX.sym("x", nx + 2)
     q = ca.SX.sym("q", nx + 2)
+    p = ca.SX.sym("p", model.p.size)
     mu = ca.SX.sym("mu", nx)
     beta, c, D = q[0], q[1], q[2:]
+
+    def f(z: Any) -> Any:
+        return fp(z, p)
+
     y = _rk4_step(f, b, D * x[:nx], beta * x[nx], c * x[nx + 1], substeps) / D
     hess = ca.densify(ca.hessian(ca.dot(mu, y), x)[0])
     rows, cols = np.triu_indices(nx + 2)
-    phi = ca.Function("ocp_phi", [x, q], [y])
+    phi = ca.Function("ocp_phi", [x, q, p], [y])
     fns = {
         "ocp_phi": phi,
         # First derivatives of phi under the names CasADi's External looks up in the same
         # library, so that the compiled phi stays differentiable inside the MX graph.
         "fwd1_ocp_phi": phi.forward(1),
         "adj1_ocp_phi": phi.reverse(1),
-        "ocp_phi_jac": ca.Function("ocp_phi_jac", [x, q], [ca.vec(ca.densify(ca.jacobian(y, x)))]),
+        "ocp_phi_jac": ca.Function(
+            "ocp_phi_jac", [x, q, p], [ca.vec(ca.densify(ca.jacobian(y, x)))]
+        ),
         "ocp_phi_hess": ca.Function(
             "ocp_phi_hess",
-            [x, q, mu],
+            [x, q, p, mu],
             [ca.vertcat(*[hess[int(i), int(j)] for i, j in zip(rows, cols, strict=True)])],
         ),
     }
@@ -294,8 +306,9 @@ def _build_rk4(
     s, zs, v, z0, beta, eps, T_ref, D, rho, p = _nlp_symbols(nx, N)
     w = ca.vertcat(s, ca.vec(zs), v)
     q = ca.vertcat(beta, T_ref / N, D)
+    P = ca.DM(parametric_model(model).p)  # the model's numbers, constant in the NLP
     X = ca.vertcat(zs[:, :N], v.T, ca.repmat(s, 1, N))  # column k: (zs_k, v_k, s)
-    defect = phi(X, q) - zs[:, 1:]  # scaled: (F(z_k, u_k) - z_{k+1}) / D
+    defect = phi(X, q, P) - zs[:, 1:]  # scaled: (F(z_k, u_k) - z_{k+1}) / D
     term, term_hess, ng = _scaled_terminal(model, eps_key)
     gT, jT = term(zs[:, N], D, eps)
     g = ca.vertcat(zs[:, 0] - z0 / D, ca.vec(defect), gT)
@@ -305,14 +318,14 @@ def _build_rk4(
     lay = _Layout(nx, N)
 
     rows, cols = _jacobian_pattern(lay, ng)
-    jac_values = ca.vertcat(ca.DM.ones(nx), ca.vec(jac(X, q)), -ca.DM.ones(nx * N), jT)
+    jac_values = ca.vertcat(ca.DM.ones(nx), ca.vec(jac(X, q, P)), -ca.DM.ones(nx * N), jT)
     jac_g = _csc(n_g, n_w, rows, cols, jac_values)
 
     # Upper triangle of the Hessian of lam_f J + lam_g^T g: per-interval blocks, the (tf, tf)
     # entry summed over the intervals, the terminal block, and lam_f 2 rho / N on the v's.
     lam_f = ca.MX.sym("lam_f")
     lam_g = ca.MX.sym("lam_g", n_g)
-    blocks = hess(X, q, ca.reshape(lam_g[nx : nx * (N + 1)], nx, N))  # (n6 (n6+1)/2, N)
+    blocks = hess(X, q, P, ca.reshape(lam_g[nx : nx * (N + 1)], nx, N))  # (n6 (n6+1)/2, N)
     pairs = [(int(i), int(j)) for i, j in zip(*np.triu_indices(n6), strict=True)]
     ss = pairs.index((n6 - 1, n6 - 1))
     vv = pairs.index((nx, nx))
