@@ -586,3 +586,60 @@ def test_compare_sweep_same_numbers_serial_and_processes(tmp_path):
         assert r["status"] == "ok", r["message"]
         assert r["tf_optimal"] <= r["tf_feedback"] + 1e-9 and r["gap_percent"] >= -1e-7
         assert r["pmp_optimal_residual"] < 1e-6 and r["pmp_feedback_satisfied"] is False
+
+
+# ------------------------------------------------------------------------ sweeps over the model
+def test_model_axes_points_carry_their_model():
+    """A mass-ratio axis: the model varies slowest, each point carries its parameters (m2 =
+    ratio * m1, the rest of the preset kept), and the ids of the state grid are unchanged."""
+    from acrobot_ocp.sweep.points import with_inputs
+
+    spec = sweep_spec_from_dict(spec16(grid={"mass_ratio": [1.5, 2.5], "z3": [-0.2, 0.2]}))
+    assert len(spec) == 4 and spec.model_axes == ("mass_ratio",)
+    assert set(spec.varying) == {"z3", "mass_ratio"}
+    ratios = [p["model_axes"]["mass_ratio"] for p in spec.points]
+    assert ratios == [1.5, 1.5, 2.5, 2.5]
+    base = point_problem(sweep_spec_from_dict(spec16()).points[0]).model.params
+    for p, ratio in zip(spec.points, ratios, strict=True):
+        params = point_problem(p).model.params
+        assert params.m2 == ratio * base.m1 and params.m1 == base.m1 and params.I2 == base.I2
+    assert len({p["id"] for p in spec.points}) == 4
+    # The state-only grid keeps its ids (no model table in its points).
+    assert sweep_spec_from_dict(spec16()).points[0]["model"] == "banavar_mahindrakar"
+    cols = with_inputs(FEEDBACK_COLUMNS, spec.model_axes)
+    assert cols[: cols.index("eps") + 2][-2:] == ("eps", "mass_ratio")
+
+
+def test_invalid_model_axis_values_fail_at_load():
+    with pytest.raises(ValueError, match="lc2"):
+        sweep_spec_from_dict(spec16(grid={"l2": [0.5, 2.0]}))  # lc2 = 1 m > l2
+    with pytest.raises(ValueError, match="m2"):
+        sweep_spec_from_dict(spec16(grid={"mass_ratio": [-1.0, 2.0]}))
+
+
+def test_parameter_sweep_compiles_nothing_after_the_first_point(tmp_path):
+    """Three masses of link 2 through the direct solver: whatever the first point compiles
+    (nothing on a warm cache), no later point compiles (counted by codegen.compile_count)."""
+    from acrobot_ocp import codegen
+    from acrobot_ocp.sweep.points import DIRECT_COLUMNS, direct_point
+
+    def counted(point):
+        return {**direct_point(point), "compiles": codegen.compile_count()}
+
+    table = {
+        "name": "m2",
+        "z0": ["pi", 0.0, 0.0, 0.5],
+        "beta": 4.0,
+        "evaluate": "direct",
+        "grid": {"m2": [1.8, 2.0, 2.2]},
+        "direct": {"N": 40},
+    }
+    result = run_sweep(
+        table, tmp_path, point_fn=counted, columns=(*DIRECT_COLUMNS, "compiles"), progress=False
+    )
+    assert result.status == "complete"
+    counts = [r["compiles"] for r in result.records]
+    assert counts[1:] == [counts[0]] * 2
+    for r in result.records:
+        assert r["direct_success"] is True, r["message"]
+        assert r["tf_direct"] <= r["tf_feedback"] + 1e-6

@@ -1,10 +1,12 @@
 """One sweep point: plain data in, a flat record out.
 
-A point is a dict of the model reference, ``z0``, ``beta``, ``eps``, ``delta``, the settings
-tables and a name; it crosses process boundaries as it is, and each worker rebuilds its
+A point is a dict of the model (a preset reference, or its parameters as a table when the
+sweep varies them), ``z0``, ``beta``, ``eps``, ``delta``, the settings tables and a name; it
+crosses process boundaries as it is, and each worker rebuilds its
 :class:`~acrobot_ocp.problem.Problem` (CasADi objects do not pickle; models are cached per
-worker, so the rebuild is cheap after the first point). A point function turns a point into a
-record whose keys are the table's columns.
+worker, so the rebuild is cheap after the first point, and the compiled code takes the model
+parameters as an input, so a point with new parameters compiles nothing). A point function
+turns a point into a record whose keys are the table's columns.
 """
 
 from __future__ import annotations
@@ -25,13 +27,17 @@ __all__ = [
     "AXES",
     "COMPARE_COLUMNS",
     "COMPONENTS",
+    "DIRECT_COLUMNS",
     "FEEDBACK_COLUMNS",
     "ID_COLUMNS",
+    "MODEL_AXES",
     "POINT_FUNCTIONS",
     "PointFunction",
+    "direct_point",
     "evaluate_point",
     "feedback_point",
     "point_inputs",
+    "point_model",
     "point_problem",
     "run_point",
     "with_inputs",
@@ -52,12 +58,56 @@ FEEDBACK_COLUMNS: tuple[str, ...] = (
     "message",
 )
 
+#: Columns of :func:`direct_point` (the energy law and the direct solution, no refinement).
+DIRECT_COLUMNS: tuple[str, ...] = (
+    *FEEDBACK_COLUMNS[:-3],
+    "tf_direct",
+    "direct_success",
+    "status",
+    "message",
+)
+
 #: Columns the engine writes before the point function's own.
 ID_COLUMNS = ("point_id", "index")
 
-#: The state components and every quantity a sweep can vary, in enumeration order.
+#: The state components.
 COMPONENTS = ("z1", "z2", "z3", "z4")
-AXES = (*COMPONENTS, "beta")
+
+#: The model parameters a sweep can vary: fields of
+#: :class:`~acrobot_ocp.params.AcrobotParams`, and ``mass_ratio`` = ``m2 / m1`` (it sets
+#: ``m2`` to ``mass_ratio * m1``, every other parameter kept).
+MODEL_AXES = ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2", "g", "mass_ratio")
+
+#: Every quantity a sweep can vary.
+AXES = (*COMPONENTS, "beta", *MODEL_AXES)
+
+
+def point_model(base: Mapping[str, Any], swept: Mapping[str, float]) -> dict[str, Any]:
+    """The parameter table of a point's model: ``base`` with the swept parameters replaced.
+
+    Parameters
+    ----------
+    base : mapping
+        The fields of the sweep's :class:`~acrobot_ocp.params.AcrobotParams` (``to_dict()``).
+    swept : mapping
+        The point's values of :data:`MODEL_AXES` (other keys are ignored); ``mass_ratio`` is
+        applied last, to the point's ``m1``.
+
+    Returns
+    -------
+    dict
+        Plain data for :meth:`AcrobotParams.from_dict`, named after the base model and the
+        swept values (so that the model caches tell the points apart in their reports).
+    """
+    model = dict(base)
+    changed = {k: float(v) for k, v in swept.items() if k in MODEL_AXES}
+    model.update({k: v for k, v in changed.items() if k != "mass_ratio"})
+    if "mass_ratio" in changed:
+        model["m2"] = changed["mass_ratio"] * float(model["m1"])
+    if changed:
+        label = ",".join(f"{k}={v:g}" for k, v in changed.items())
+        model["name"] = f"{base.get('name', 'custom')}[{label}]"
+    return model
 
 
 def point_problem(point: Mapping[str, Any]) -> Problem:
@@ -66,14 +116,18 @@ def point_problem(point: Mapping[str, Any]) -> Problem:
     Parameters
     ----------
     point : mapping
-        A point of :attr:`SweepSpec.points`: ``model``, ``z0`` (4 floats), ``beta``, ``eps``,
-        ``delta``, ``settings`` and ``name``.
+        A point of :attr:`SweepSpec.points`: ``model`` (a preset name or path, or a table of
+        :class:`~acrobot_ocp.params.AcrobotParams` fields), ``z0`` (4 floats), ``beta``,
+        ``eps``, ``delta``, ``settings`` and ``name``.
     """
     from ..dynamics import make_acrobot
+    from ..params import AcrobotParams
 
+    ref = point["model"]
+    params = AcrobotParams.from_dict(dict(ref)) if isinstance(ref, Mapping) else ref
     # The Acrobot satisfies ControlAffineModel at run time; its members are read-only
     # properties, which mypy does not match against the protocol's plain attributes.
-    model = cast("ControlAffineModel", make_acrobot(point["model"]))
+    model = cast("ControlAffineModel", make_acrobot(params))
     return Problem(
         model=model,
         z0=np.asarray(point["z0"], dtype=float),
@@ -86,7 +140,8 @@ def point_problem(point: Mapping[str, Any]) -> Problem:
 
 
 def point_inputs(point: Mapping[str, Any]) -> dict[str, Any]:
-    """Where a point is: ``name``, ``z1..z4``, ``beta``, ``eps`` (the first columns of a row)."""
+    """Where a point is: ``name``, ``z1..z4``, ``beta``, ``eps`` (the first columns of a row),
+    then the swept model parameters of a sweep over the model."""
     z = point["z0"]
     return {
         "name": point["name"],
@@ -96,6 +151,7 @@ def point_inputs(point: Mapping[str, Any]) -> dict[str, Any]:
         "z4": z[3],
         "beta": point["beta"],
         "eps": point["eps"],
+        **point.get("model_axes", {}),
     }
 
 
@@ -129,20 +185,49 @@ def feedback_point(point: Mapping[str, Any]) -> dict[str, Any]:
     }
 
 
+def direct_point(point: Mapping[str, Any]) -> dict[str, Any]:
+    """The energy law and the direct solution warm-started from it (:data:`DIRECT_COLUMNS`).
+
+    ``N`` is taken from the point's ``[direct]`` settings (default 100), as the comparison
+    does; ``status`` and ``message`` are the direct solver's.
+    """
+    from ..ocp import solve_min_time
+    from ..simulate import simulate
+
+    problem = point_problem(point)
+    N = int(point["settings"].get("direct", {}).get("N", 100))
+    traj = simulate(problem).energy_phase()
+    direct = solve_min_time(problem, guess=traj, N=N)
+    return {
+        **point_inputs(point),
+        "tf_feedback": float(traj.tf),
+        "switches_feedback": len(traj.switch_times),
+        "tf_direct": float(direct.tf),
+        "direct_success": bool(direct.success),
+        "status": str(direct.status),
+        "message": str(direct.message),
+    }
+
+
 #: The point functions a spec can name with ``evaluate = ...``, with their columns.
 POINT_FUNCTIONS: Mapping[str, tuple[PointFunction, tuple[str, ...]]] = MappingProxyType(
     {
         "compare": (evaluate_point, COMPARE_COLUMNS),
         "feedback": (feedback_point, FEEDBACK_COLUMNS),
+        "direct": (direct_point, DIRECT_COLUMNS),
     }
 )
 
 
-def with_inputs(columns: Sequence[str]) -> tuple[str, ...]:
-    """Columns with the point's inputs (name, z1..z4, beta, eps) first when a function omits
+def with_inputs(columns: Sequence[str], model_axes: Sequence[str] = ()) -> tuple[str, ...]:
+    """Columns with the point's inputs (name, z1..z4, beta, eps, then the swept model
+    parameters ``model_axes``, see :attr:`SweepSpec.model_axes`) first when a function omits
     them: every table says where each of its points is."""
     inputs = ("name", *COMPONENTS, "beta", "eps")
-    return (*(c for c in inputs if c not in columns), *columns)
+    cols = (*(c for c in inputs if c not in columns), *columns)
+    after_eps = cols.index("eps") + 1
+    extra = tuple(a for a in model_axes if a not in cols)
+    return (*cols[:after_eps], *extra, *cols[after_eps:])
 
 
 def run_point(fn: PointFunction, point: Mapping[str, Any]) -> tuple[str, dict[str, Any]]:

@@ -12,6 +12,7 @@ Spec file::
     [grid]                                # either a grid ...
     z1 = {start = "pi - 0.5", stop = "pi + 0.5", num = 5}
     z3 = [-0.5, 0.0, 0.5]
+    # mass_ratio = [1.0, 2.0, 3.0]        # ... model parameters too (see MODEL_AXES)
     # [random]                            # ... or a random sample
     # n = 20
     # seed = 0
@@ -22,6 +23,10 @@ Spec file::
 A spec needs a ``[grid]`` or a ``[random]`` table: without one it would describe a single
 point, which is a problem file's job. A ``beta`` list at the top level is crossed with the
 grid or the sample.
+
+Model parameters (:data:`~acrobot_ocp.sweep.points.MODEL_AXES`: ``m1 .. I2``, ``g`` and
+``mass_ratio = m2 / m1``) are axes like the state components; they vary slowest, so that
+consecutive points share a model. Each such point carries its model as a parameter table.
 """
 
 from __future__ import annotations
@@ -40,10 +45,13 @@ import numpy as np
 from ..options import OPTIONS
 from ..params import data_dir, load_model, read_toml
 from ..problem import SETTINGS_KEYS
-from .points import AXES, COMPONENTS, POINT_FUNCTIONS, point_problem
+from .points import AXES, COMPONENTS, MODEL_AXES, POINT_FUNCTIONS, point_model, point_problem
 from .ranges import axis_values, bounds, check_beta, integer, number
 
 __all__ = ["SweepSpec", "load_sweep_spec", "spec_table", "sweep_spec_from_dict"]
+
+#: The order in which points enumerate the axes: the model slowest, ``beta`` fastest.
+_ORDER = (*MODEL_AXES, *COMPONENTS, "beta")
 
 _SPEC_KEYS = frozenset(
     {"name", "description", "model", "eps", "delta", "beta", "z0", "evaluate", "grid", "random"}
@@ -104,9 +112,15 @@ class SweepSpec:
 
     @property
     def varying(self) -> tuple[str, ...]:
-        """The quantities that change from point to point (``z1..z4``, ``beta``)."""
+        """The quantities that change from point to point (``z1..z4``, ``beta``, model
+        parameters)."""
         names = set(self.ranges) | {k for k, v in self.axes.items() if len(v) > 1}
         return tuple(k for k in AXES if k in names)
+
+    @property
+    def model_axes(self) -> tuple[str, ...]:
+        """The model parameters the spec sets per point (the table's extra input columns)."""
+        return tuple(k for k in MODEL_AXES if k in self.axes or k in self.ranges)
 
     def __len__(self) -> int:
         return len(self.points)
@@ -256,14 +270,15 @@ def _swept_values(
 ) -> list[dict[str, float]]:
     """The swept values of every point, in order.
 
-    Grid axes in the canonical order (z1 slowest, beta fastest); a random sample is drawn
-    once as an ``(n, k)`` array and each of its rows crossed with the axes (a beta list).
+    Grid axes in the canonical order (the model slowest, then z1, beta fastest); a random
+    sample is drawn once as an ``(n, k)`` array and each of its rows crossed with the axes
+    (a beta list).
     """
-    grid_keys = [k for k in AXES if k in axes]
+    grid_keys = [k for k in _ORDER if k in axes]
     combos = list(itertools.product(*(axes[k] for k in grid_keys)))
     if not ranges:
         return [dict(zip(grid_keys, combo, strict=True)) for combo in combos]
-    keys = [k for k in AXES if k in ranges]
+    keys = [k for k in _ORDER if k in ranges]
     lows = np.array([ranges[k][0] for k in keys])
     highs = np.array([ranges[k][1] for k in keys])
     sample = np.random.default_rng(seed).uniform(lows, highs, size=(n, len(keys)))
@@ -277,13 +292,19 @@ def _swept_values(
     ]
 
 
+def _numeric(model: Mapping[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in model.items() if k not in ("name", "source")}
+
+
 def _points(
-    values: list[dict[str, float]], common: Mapping[str, Any], model_params: Mapping[str, Any]
+    values: list[dict[str, float]], common: Mapping[str, Any], base_model: Mapping[str, Any]
 ) -> tuple[dict[str, Any], ...]:
     """One plain-data dict per point; the id hashes every input the point's result depends on.
 
     ``common`` holds ``name``, ``model``, ``z0``, ``beta`` (the base value), ``eps``,
-    ``delta``, ``settings`` and ``evaluate``.
+    ``delta``, ``settings`` and ``evaluate``; ``base_model`` the fields of the sweep's model.
+    A point that sets model parameters carries its model as a table (:func:`point_model`)
+    and the swept values under ``model_axes``.
     """
     name, z0 = common["name"], common["z0"]
     points = []
@@ -291,19 +312,23 @@ def _points(
         z = [swept.get(k, z0[i]) for i, k in enumerate(COMPONENTS)]
         beta = swept.get("beta", common["beta"])
         same = {"eps": common["eps"], "delta": common["delta"], "settings": common["settings"]}
-        inputs = {"model": model_params, "z0": z, "beta": beta, **same}
+        model_axes = {k: swept[k] for k in MODEL_AXES if k in swept}
+        model = point_model(base_model, model_axes) if model_axes else common["model"]
+        params = _numeric(model if model_axes else base_model)
+        inputs = {"model": params, "z0": z, "beta": beta, **same}
         inputs["evaluate"] = common["evaluate"]
-        points.append(
-            {
-                "id": f"{index:05d}-{_point_hash(inputs)}",
-                "index": index,
-                "name": f"{name}_{index:04d}",
-                "model": common["model"],
-                "z0": z,
-                "beta": beta,
-                **same,
-            }
-        )
+        point = {
+            "id": f"{index:05d}-{_point_hash(inputs)}",
+            "index": index,
+            "name": f"{name}_{index:04d}",
+            "model": model,
+            "z0": z,
+            "beta": beta,
+            **same,
+        }
+        if model_axes:
+            point["model_axes"] = model_axes
+        points.append(point)
     return tuple(points)
 
 
@@ -376,7 +401,7 @@ def sweep_spec_from_dict(
         "settings": settings,
         "evaluate": evaluate,
     }
-    points = _points(_swept_values(axes, ranges, n, seed), common, dict(params.numeric))
+    points = _points(_swept_values(axes, ranges, n, seed), common, params.to_dict())
     spec = SweepSpec(
         name=name,
         model=model,
