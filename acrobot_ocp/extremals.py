@@ -33,8 +33,8 @@ import numpy as np
 from scipy.stats import norm, qmc
 
 from .caching import model_cache
-from .dynamics import ControlAffineModel
-from .integrators import compile_step, rk4, state_costate_rhs
+from .dynamics import ParametricModel, parametric_model
+from .integrators import compile_step, rk4
 from .io import to_plain
 from .parallel import Executor, ForkedProcesses, Serial
 from .problem import Problem
@@ -42,21 +42,27 @@ from .problem import Problem
 __all__ = ["ExtremalField", "sample_extremals", "sample_field"]
 
 
-@model_cache(maxsize=16)
-def _costate_step(model: ControlAffineModel) -> ca.Function:
-    """``(y, h, beta) -> (y(h), b^T lam(h))`` for ``y = (z, lam)``: one RK4 step of the
+@model_cache(maxsize=8)
+def _costate_step(model: ParametricModel) -> ca.Function:
+    """``(y, h, beta, p) -> (y(h), b^T lam(h))`` for ``y = (z, lam)``: one RK4 step of the
     extremal, the costate renormalised (only its direction matters); compiled to C when a
-    compiler is available."""
-    nx = int(model.nx)
-    b = ca.DM(np.asarray(model.b, dtype=float))
+    compiler is available. The model's parameters ``p`` are an input, so one library serves
+    every model (see :func:`~acrobot_ocp.dynamics.parametric_model`)."""
+    nx = model.nx
+    b = ca.DM(model.b)
+    f, jac = model.functions["f"], model.functions["jac_f"]
     y, h, beta = ca.SX.sym("y", 2 * nx), ca.SX.sym("h"), ca.SX.sym("beta")
+    p = ca.SX.sym("p", model.p.size)
 
     def rhs(w: Any) -> Any:
-        return state_costate_rhs(model, w, -beta * ca.sign(ca.dot(b, w[nx:])))
+        z, lam = w[:nx], w[nx:]
+        u = -beta * ca.sign(ca.dot(b, lam))
+        # lamdot = -(df/dz)^T lam, as integrators.costate_rhs, with p an input.
+        return ca.vertcat(f(z, p) + b * u, -ca.mtimes(jac(z, p).T, lam))
 
     w = rk4(rhs, y, h)
     lam = w[nx:] / ca.norm_2(w[nx:])
-    step = ca.Function("extremal_step", [y, h, beta], [ca.vertcat(w[:nx], lam), ca.dot(b, lam)])
+    step = ca.Function("extremal_step", [y, h, beta, p], [ca.vertcat(w[:nx], lam), ca.dot(b, lam)])
     return compile_step([step], tag="extremal_rk4")
 
 
@@ -280,13 +286,14 @@ def _integrate(
     nx = int(model.nx)
     b = np.asarray(model.b, dtype=float).reshape(-1)
     z0 = np.asarray(problem.z0, dtype=float)
-    step = _costate_step(model).map(n)
+    view = parametric_model(model)
+    step, p = _costate_step(view).map(n), ca.DM(view.p)
     g_map = model.terminal_function(float(problem.eps)).map(n)
     y = ca.DM(np.vstack([np.tile(z0[:, None], (1, n)), lam0.T]))
     s_prev, g_prev = lam0 @ b, np.full(n, g0)
     alive = np.ones(n, dtype=bool)
     for k in range(math.ceil(t_max / h)):
-        y, s_dm = step(y, h, float(problem.beta))
+        y, s_dm = step(y, h, float(problem.beta), p)
         s_new = np.array(s_dm).reshape(-1)
         g_new = np.array(g_map(y[:nx, :])).reshape(-1)
         t = k * h

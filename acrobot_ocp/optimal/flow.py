@@ -1,7 +1,8 @@
 """The flow of a bang-bang arc: fixed-step extrapolated midpoint steps, compiled and chained.
 
 Every flow, gradient, Hessian-vector product and shooting Jacobian of the optimal chain is a
-chain of calls of one compiled step (:func:`compiled_step`) and of its derivatives: an arc of
+chain of calls of one compiled step (:func:`compiled_step`) and of its derivatives, which
+take the model's parameters as an input (one library for every model): an arc of
 duration ``d`` and control ``u`` is ``n`` equal steps (:func:`arc_flow`), with ``n`` from a few
 bucketed values so that few graphs are built (:func:`steps_for`). :func:`arc_derivatives` adds
 the exact discrete derivatives of one arc in its start state and duration, and
@@ -18,8 +19,8 @@ import casadi as ca
 import numpy as np
 
 from ..caching import model_cache
-from ..dynamics import ControlAffineModel
-from ..integrators import compile_step, extrapolated_midpoint, state_costate_rhs
+from ..dynamics import ControlAffineModel, ParametricModel, parametric_model
+from ..integrators import compile_step, extrapolated_midpoint
 from ..problem import Problem
 from ..terminal import terminal_derivatives
 
@@ -50,20 +51,62 @@ H_COARSE = 0.03
 STAGES = 6
 
 
-def _step_sx(model: ControlAffineModel, costate: bool, stages: int) -> ca.Function:
-    """SX step ``(x, h, u) -> x(h)`` of the state (or the state and costate) equations."""
-    nx = int(model.nx)
-    b = ca.DM(np.asarray(model.b, dtype=float))
-    f = model.casadi["f"]
+def _step_sx(model: ParametricModel, costate: bool, stages: int) -> ca.Function:
+    """SX step ``(x, h, u, p) -> x(h)`` of the state (or the state and costate) equations, with
+    the model's parameter vector ``p`` an input (one compiled library for every model)."""
+    nx = model.nx
+    b = ca.DM(model.b)
+    f, jac = model.functions["f"], model.functions["jac_f"]
     dim = 2 * nx if costate else nx
     x = ca.SX.sym("x", dim)
     h = ca.SX.sym("h")
     u = ca.SX.sym("u")
+    p = ca.SX.sym("p", model.p.size)
 
     def rhs(y: Any) -> Any:
-        return state_costate_rhs(model, y, u) if costate else f(y[:nx]) + b * u
+        zdot = f(y[:nx], p) + b * u
+        if not costate:
+            return zdot
+        # lamdot = -(df/dz)^T lam, as integrators.costate_rhs, with p an input.
+        return ca.vertcat(zdot, -ca.mtimes(jac(y[:nx], p).T, y[nx:]))
 
-    return ca.Function("step", [x, h, u], [extrapolated_midpoint(rhs, x, h, stages)])
+    return ca.Function("step", [x, h, u, p], [extrapolated_midpoint(rhs, x, h, stages)])
+
+
+def _constant_last_input(fn: ca.Function, seeds: list[int], adjoints: list[int]) -> ca.Function:
+    """``fn`` with the derivative seeds ``seeds`` (input indices) set to zero and the adjoint
+    outputs ``adjoints`` (output indices) dropped to zero: the derivatives of a step in its
+    parameter vector, which the solvers never ask for, cost nothing in the compiled code."""
+    args = fn.sx_in()
+    call = [ca.SX.zeros(a.sparsity()) if i in seeds else a for i, a in enumerate(args)]
+    outs = fn.call(call)
+    outs = [ca.SX.zeros(o.sparsity()) if i in adjoints else o for i, o in enumerate(outs)]
+    return ca.Function(fn.name(), args, outs, fn.name_in(), fn.name_out())
+
+
+def _step_derivatives(sx: ca.Function, second: bool) -> list[ca.Function]:
+    """First derivatives of the step (and forward over adjoint when ``second``), under the
+    names CasADi's External looks up in the step's library; none in ``p`` (the last input)."""
+    n_in, n_out = sx.n_in(), sx.n_out()
+    # Layouts: forward = (inputs, outputs, input seeds) -> output seeds; reverse = (inputs,
+    # outputs, output seeds) -> input adjoints.
+    fwd = _constant_last_input(sx.forward(1), [2 * n_in + n_out - 1], [])
+    adj = _constant_last_input(sx.reverse(1), [], [n_in - 1])
+    out = [fwd, adj]
+    if second:
+        n_adj_in = adj.n_in()
+        out.append(_constant_last_input(adj.forward(1), [n_adj_in + adj.n_out() + n_in - 1], []))
+    return out
+
+
+@model_cache(maxsize=8)
+def _parametric_step(model: ParametricModel, costate: bool, stages: int) -> ca.Function:
+    """The compiled step ``(x, h, u, p) -> x(h)``, shared by every model of the same code."""
+    sx = _step_sx(model, costate, stages)
+    return compile_step(
+        [sx, *_step_derivatives(sx, not costate)],
+        tag=f"gbs{stages}_{'costate' if costate else 'state'}",
+    )
 
 
 @model_cache(maxsize=64)
@@ -72,13 +115,14 @@ def compiled_step(model: ControlAffineModel, costate: bool, stages: int) -> ca.F
 
     First derivatives always, and for the state also forward-over-adjoint (the Hessian of the
     switching-time problem); compiled, they run several times faster than CasADi's virtual
-    machine.
+    machine. The compiled code takes the model's parameters as an input (see
+    :func:`~acrobot_ocp.dynamics.parametric_model`), so a new model compiles nothing; this
+    function binds them to ``model``'s numbers.
     """
-    sx = _step_sx(model, costate, stages)
-    derivatives = [sx.forward(1), sx.reverse(1)]
-    if not costate:
-        derivatives.append(sx.reverse(1).forward(1))
-    return compile_step([sx, *derivatives], tag=f"gbs{stages}_{'costate' if costate else 'state'}")
+    view = parametric_model(model)
+    step = _parametric_step(view, costate, stages)
+    x, h, u = (ca.MX.sym(n, step.size1_in(i)) for i, n in enumerate(("x", "h", "u")))
+    return ca.Function("step", [x, h, u], [step(x, h, u, ca.DM(view.p))])
 
 
 @model_cache(maxsize=512)
@@ -86,13 +130,15 @@ def arc_flow(
     model: ControlAffineModel, n: int, costate: bool, stages: int, nodes: bool = False
 ) -> ca.Function:
     """``(x0, d, u) -> x(d)`` by ``n`` equal steps (``nodes``: all ``n`` step ends, ``dim x n``)."""
-    step = compiled_step(model, costate, stages)
+    view = parametric_model(model)
+    step = _parametric_step(view, costate, stages)
     dim = step.size1_in(0)
     x0 = ca.MX.sym("x0", dim)
     d = ca.MX.sym("d")
     u = ca.MX.sym("u")
     hs, us = ca.repmat(d / n, 1, n), ca.repmat(u, 1, n)
-    out = step.mapaccum(n)(x0, hs, us) if nodes else step.fold(n)(x0, hs, us)
+    ps = ca.repmat(ca.DM(view.p), 1, n)  # the model's numbers, constant in the graph
+    out = step.mapaccum(n)(x0, hs, us, ps) if nodes else step.fold(n)(x0, hs, us, ps)
     return ca.Function("arc_flow", [x0, d, u], [out])
 
 
