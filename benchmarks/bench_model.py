@@ -4,7 +4,9 @@ For one state (the call an ODE right-hand side or a shooting step makes) and for
 10^5 states (post-processing a trajectory, a sweep), the NumPy callables are the baseline;
 against them run the scalar ``math`` back end (what the simulator uses for single states),
 the public :meth:`Acrobot.f` (validation plus the ``math`` back end), CasADi SX
-``Function`` calls and the same functions compiled to C. Batches go to CasADi through
+``Function`` calls and the same functions compiled to C, with the numbers folded in and with
+the parameter vector as a run-time input (what the solvers' compiled integrators use: one
+library for every model). Batches go to CasADi through
 ``Function.map(n)`` built once outside the timing. Every candidate returns a NumPy array
 (``DM.full()`` included in the time), so the numbers are what a caller gets.
 
@@ -98,6 +100,10 @@ def main(quick: bool = False) -> str:
             {k: funcs.casadi[k] for k in ("f", "jac_f")}, directory=Path(cache), tag="bench"
         )
         build = time.perf_counter() - start
+        parametric = compile_functions(
+            {k: funcs.parametric[k] for k in ("f", "jac_f")}, directory=Path(cache), tag="bench_p"
+        )
+        p = ca.DM(funcs.p)
         rows: list[list[Any]] = []
         for func in ("f", "jac_f"):
             sx = funcs.casadi[func]
@@ -122,6 +128,12 @@ def main(quick: bool = False) -> str:
                 cc_map = cc.map(BATCH)
                 many["compiled C"] = lambda m=cc_map: m(batch_t).full()
                 many["compiled C (DM in/out)"] = lambda m=cc_map: m(batch_dm)
+            if parametric is not None:
+                cp = parametric[func]
+                single["compiled C, p input"] = lambda cp=cp: cp(z, p).full()
+                cp_map = cp.map(BATCH)
+                many["compiled C, p input"] = lambda m=cp_map: m(batch_t, p).full()
+                many["compiled C, p input (DM in/out)"] = lambda m=cp_map: m(batch_dm, p)
             rows += _rows(single, 1, func, **timing)
             rows += _rows(many, BATCH, func, **timing)
 

@@ -21,12 +21,28 @@ from acrobot_ocp.dynamics import make_acrobot, parametric_model
 from acrobot_ocp.ocp.transcription import RK4, build_nlp
 from acrobot_ocp.params import available_models, load_model
 from acrobot_ocp.reference import DoubleIntegrator
+from acrobot_ocp.sweep import point_problem, run_sweep, sweep_spec_from_dict
+from acrobot_ocp.sweep.points import DIRECT_COLUMNS, FEEDBACK_COLUMNS, direct_point, with_inputs
 
 
 def _states(n: int = 20, seed: int = 1) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
     z = np.column_stack([rng.uniform(-np.pi, np.pi, (n, 2)), rng.uniform(-5.0, 5.0, (n, 2))])
     return z, rng.normal(size=(n, 4))
+
+
+def _spec(**changes):
+    """A small feedback-only sweep around the hanging position (cheap points)."""
+    table = {
+        "name": "model_axes",
+        "eps": 0.1,
+        "beta": 4.0,
+        "z0": ["pi", 0.0, 0.0, 0.5],
+        "evaluate": "feedback",
+        "grid": {"z3": [-0.2, 0.2]},
+    }
+    table.update(changes)
+    return table
 
 
 def _models():
@@ -112,3 +128,56 @@ def test_direct_solver_of_a_new_model_compiles_nothing():
         built = build_nlp(model, 10, method, ipopt, None)
         assert built.N == 10
     assert codegen.compile_count() == before
+
+
+# ------------------------------------------------------------------------ sweeps over the model
+def test_model_axes_points_carry_their_model():
+    """A mass-ratio axis: the model varies slowest, each point carries its parameters (m2 =
+    ratio * m1, the rest of the preset kept), and the ids of the state grid are unchanged."""
+    spec = sweep_spec_from_dict(_spec(grid={"mass_ratio": [1.5, 2.5], "z3": [-0.2, 0.2]}))
+    assert len(spec) == 4 and spec.model_axes == ("mass_ratio",)
+    assert set(spec.varying) == {"z3", "mass_ratio"}
+    ratios = [p["model_axes"]["mass_ratio"] for p in spec.points]
+    assert ratios == [1.5, 1.5, 2.5, 2.5]
+    base = point_problem(sweep_spec_from_dict(_spec()).points[0]).model.params
+    for p, ratio in zip(spec.points, ratios, strict=True):
+        params = point_problem(p).model.params
+        assert params.m2 == ratio * base.m1 and params.m1 == base.m1 and params.I2 == base.I2
+    assert len({p["id"] for p in spec.points}) == 4
+    # The state-only grid keeps its ids (no model table in its points).
+    assert sweep_spec_from_dict(_spec()).points[0]["model"] == "banavar_mahindrakar"
+    cols = with_inputs(FEEDBACK_COLUMNS, spec.model_axes)
+    assert cols[: cols.index("eps") + 2][-2:] == ("eps", "mass_ratio")
+
+
+def test_invalid_model_axis_values_fail_at_load():
+    with pytest.raises(ValueError, match="lc2"):
+        sweep_spec_from_dict(_spec(grid={"l2": [0.5, 2.0]}))  # lc2 = 1 m > l2
+    with pytest.raises(ValueError, match="m2"):
+        sweep_spec_from_dict(_spec(grid={"mass_ratio": [-1.0, 2.0]}))
+
+
+def test_parameter_sweep_compiles_nothing_after_the_first_point(tmp_path):
+    """Three masses of link 2 through the direct solver: whatever the first point compiles
+    (nothing on a warm cache), no later point compiles (counted by codegen.compile_count)."""
+
+    def counted(point):
+        return {**direct_point(point), "compiles": codegen.compile_count()}
+
+    table = {
+        "name": "m2",
+        "z0": ["pi", 0.0, 0.0, 0.5],
+        "beta": 4.0,
+        "evaluate": "direct",
+        "grid": {"m2": [1.8, 2.0, 2.2]},
+        "direct": {"N": 40},
+    }
+    result = run_sweep(
+        table, tmp_path, point_fn=counted, columns=(*DIRECT_COLUMNS, "compiles"), progress=False
+    )
+    assert result.status == "complete"
+    counts = [r["compiles"] for r in result.records]
+    assert counts[1:] == [counts[0]] * 2
+    for r in result.records:
+        assert r["direct_success"] is True, r["message"]
+        assert r["tf_direct"] <= r["tf_feedback"] + 1e-6
