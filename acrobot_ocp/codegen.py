@@ -12,10 +12,10 @@ Three back ends are produced from the same sympy expressions:
 The parameters are run-time inputs wherever code is compiled: :func:`parametric_functions`
 takes the parameter vector ``p = (c1, c2, c3, c4, c5, g)`` (and ``b1, b2`` for a damped
 model) as a last input, so one compiled library serves every model of a machine. The SX
-functions bound to one model (``ModelFunctions.casadi``) keep the numbers folded in: they
-are the same expressions as before parameters became inputs, and inlined into the solvers'
-graphs they cost no extra operation. The NumPy and scalar back ends bind the numbers to the
-lambdified expressions, which are generated once per process for every model.
+functions bound to one model (``ModelFunctions.casadi``) keep the numbers folded in (their
+constant subexpressions are evaluated once, when they are built), for the graphs that are
+built per model anyway and not compiled. The NumPy and scalar back ends bind the numbers to
+the lambdified expressions, which are generated once per process for every model.
 """
 
 from __future__ import annotations

@@ -19,7 +19,7 @@ from __future__ import annotations
 from collections.abc import Hashable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Protocol
 
 import casadi as ca
 import numpy as np
@@ -261,10 +261,6 @@ class ParametricModel:
         :mod:`acrobot_ocp.caching`)."""
         return self.key
 
-    @property
-    def p_dm(self) -> ca.DM:
-        return ca.DM(self.p)
-
 
 def _with_empty_p(fn: ca.Function) -> ca.Function:
     """``fn(z)`` as ``fn(z, p)`` with an empty ``p``: the shape of a parametric function."""
@@ -272,7 +268,7 @@ def _with_empty_p(fn: ca.Function) -> ca.Function:
     return ca.Function(fn.name(), [z, p], [fn(z)], ["z", "p"], fn.name_out())
 
 
-def parametric_model(model: Any) -> ParametricModel:
+def parametric_model(model: ControlAffineModel) -> ParametricModel:
     """The parametric view of a control-affine model, for building compiled integrators.
 
     An :class:`Acrobot` gives its :attr:`~Acrobot.parametric` functions, keyed by its
@@ -280,9 +276,8 @@ def parametric_model(model: Any) -> ParametricModel:
     vector) gives its ``casadi`` functions with an empty ``p``, keyed by the model itself.
     """
     nx, b = int(model.nx), np.asarray(model.b, dtype=float)
-    parametric = getattr(model, "parametric", None)
-    if parametric is not None:
-        fns = {k: parametric[k] for k in ("f", "jac_f")}
+    if isinstance(model, Acrobot):
+        fns = {k: model.parametric[k] for k in ("f", "jac_f")}
         return ParametricModel(fns, model.parameter_vector, nx, b, model.structure_key)
     fns = {k: _with_empty_p(model.casadi[k]) for k in ("f", "jac_f")}
     return ParametricModel(fns, np.zeros(0), nx, b, ("model", model.cache_key))
