@@ -287,7 +287,8 @@ def _integrate(
     b = np.asarray(model.b, dtype=float).reshape(-1)
     z0 = np.asarray(problem.z0, dtype=float)
     view = parametric_model(model)
-    step, p = _costate_step(view).map(n), ca.DM(view.p)
+    # p is the same for every extremal: a non-repeated input of the map, not copied n times.
+    step, p = _costate_step(view).map("extremal_map", "serial", n, [3], []), ca.DM(view.p)
     g_map = model.terminal_function(float(problem.eps)).map(n)
     y = ca.DM(np.vstack([np.tile(z0[:, None], (1, n)), lam0.T]))
     s_prev, g_prev = lam0 @ b, np.full(n, g0)

@@ -131,7 +131,8 @@ def main(quick: bool = False) -> str:
             if parametric is not None:
                 cp = parametric[func]
                 single["compiled C, p input"] = lambda cp=cp: cp(z, p).full()
-                cp_map = cp.map(BATCH)
+                # p is the same for every state: a non-repeated input of the map.
+                cp_map = cp.map("map_p", "serial", BATCH, [1], [])
                 many["compiled C, p input"] = lambda m=cp_map: m(batch_t, p).full()
                 many["compiled C, p input (DM in/out)"] = lambda m=cp_map: m(batch_dm, p)
             rows += _rows(single, 1, func, **timing)
