@@ -181,3 +181,6 @@ def test_parameter_sweep_compiles_nothing_after_the_first_point(tmp_path):
     for r in result.records:
         assert r["direct_success"] is True, r["message"]
         assert r["tf_direct"] <= r["tf_feedback"] + 1e-6
+    # The table says which model each row is: the swept parameter is a column after eps.
+    assert result.header[result.header.index("eps") + 1] == "m2"
+    assert [float(r["m2"]) for r in result.records] == pytest.approx([1.8, 2.0, 2.2])

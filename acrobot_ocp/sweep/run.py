@@ -43,7 +43,7 @@ def _point_function(
         columns = default if columns is None else columns
     if columns is None:
         return point_fn, None
-    return point_fn, with_inputs(tuple(columns))
+    return point_fn, with_inputs(tuple(columns), spec.model_axes)
 
 
 def _open_table(
@@ -106,7 +106,7 @@ def _record_all(
         if table.header is None:
             if columns is None:
                 extra = tuple(c for c in ("status", "message") if c not in record)
-                columns = with_inputs((*record, *extra))
+                columns = with_inputs((*record, *extra), spec.model_axes)
             table.start(columns)
         table.append(point_of[pid], {**point_inputs(point_of[pid]), **record})
         written += 1
