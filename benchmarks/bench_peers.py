@@ -393,9 +393,10 @@ def _run_case(problem: ao.Problem, peers: list[str], folder: Path) -> list[dict[
         r = {"peer": name, "start": start, "a": answer, "v": v, "opt": optimum, "problem": problem}
         records.append(r)
         verdict = v.status if v is not None else f"invalid ({answer['invalid']})"
+        tf_v = f", verified tf {v.tf_verified:.6f}" if _verified(r) else ""
         print(
             f"{problem.name} {name} {start}: reported {answer['ok']} ({answer['status']}) tf "
-            f"{answer['tf']:.6f}, {answer['wall']:.1f} s; {verdict}, S(z(tf)) = "
+            f"{answer['tf']:.6f}, {answer['wall']:.1f} s; {verdict}{tf_v}, S(z(tf)) = "
             f"{_miss(r):+.3g} J (load {os.getloadavg()[0]:.2f})",
             file=sys.stderr,
             flush=True,
