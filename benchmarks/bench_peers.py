@@ -33,6 +33,7 @@ import argparse
 import functools
 import importlib.util
 import os
+import signal
 import statistics
 import sys
 import tempfile
@@ -409,6 +410,16 @@ def _table(rows: list[list[Any]], headers: list[str]) -> str:
     return tabulate(rows, headers=headers, tablefmt="github", disable_numparse=True)
 
 
+#: Set by the SIGTERM handler; the run stops before its next case.
+_STOP = {"requested": False}
+
+
+def _stop(signum: int, frame: Any) -> None:
+    # Only a flag: an exception raised inside a solver's C code could be swallowed as a
+    # failed solve.
+    _STOP["requested"] = True
+
+
 def main(quick: bool = False) -> str:
     problems = ao.load_suite("table1.toml")
     if not quick:
@@ -422,9 +433,19 @@ def main(quick: bool = False) -> str:
         notes.append(f"Drake: {solver_name}; its symbolic model matches `model.f` to {err:.1e}.")
     records: list[dict[str, Any]] = []
     start = time.perf_counter()
-    with tempfile.TemporaryDirectory() as tmp:
-        for problem in problems:
-            records += _run_case(problem, peers, Path(tmp))
+    done = 0
+    # A run stopped by SIGTERM (``timeout``) still prints the table of the cases it finished.
+    previous = signal.signal(signal.SIGTERM, _stop)
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            for problem in problems:
+                if _STOP["requested"]:
+                    notes.append(f"**Cut short by SIGTERM after {done} of {len(problems)} cases.**")
+                    break
+                records += _run_case(problem, peers, Path(tmp))
+                done += 1
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     elapsed = time.perf_counter() - start
     rows = [_row(r) for r in records]
     for name, pkg in missing:
@@ -437,7 +458,7 @@ def main(quick: bool = False) -> str:
         "",
         machine_header(),
         "",
-        f"{len(problems)} cases, paper's model, beta = 4 N m, eps = 0.1 J; each peer once per "
+        f"{done} cases, paper's model, beta = 4 N m, eps = 0.1 J; each peer once per "
         f"case and start (IPOPT: tol {TOL:g}, max_iter {MAX_ITER}, max_wall_time {MAX_WALL:g} "
         f"s; SNOPT: time limit {MAX_WALL:g} s); wall time = building the transcription + "
         "solving. Verified: the reported control re-simulated from z0 (DOP853, rtol = atol = "
