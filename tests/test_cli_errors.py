@@ -137,7 +137,7 @@ CATALOGUE = [
     ("direct-N-fraction", ["solve", "{w}/frac_N.toml"], "N"),
     ("direct-N-word", ["solve", "{w}/word_N.toml"], "N"),
     # a kick above the torque bound, both written (without a delta the kick follows beta)
-    ("delta-above-beta", ["simulate", "{w}/small_beta.toml"], "delta"),
+    ("kick-above-small-beta", ["simulate", "{w}/small_beta.toml"], "delta"),
 ]
 
 
