@@ -19,14 +19,17 @@ from __future__ import annotations
 from collections.abc import Hashable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
-import casadi as ca
 import numpy as np
 
 from .caching import model_cache
-from .codegen import ModelFunctions, generate
 from .params import AcrobotParams, load_model
+
+if TYPE_CHECKING:
+    import casadi as ca
+
+    from .codegen import ModelFunctions
 
 __all__ = [
     "Acrobot",
@@ -227,6 +230,8 @@ class Acrobot:
 
     def terminal_function(self, eps: float) -> ca.Function:
         """CasADi function ``z -> S(z)`` of the surface ``Ehat + eps = 0``."""
+        import casadi as ca  # deferred with the model machinery (see make_acrobot)
+
         z = ca.SX.sym("z", 4)
         return ca.Function("S", [z], [self.casadi["energy"](z) - self.E_uu + eps], ["z"], ["S"])
 
@@ -264,6 +269,8 @@ class ParametricModel:
 
 def _with_empty_p(fn: ca.Function) -> ca.Function:
     """``fn(z)`` as ``fn(z, p)`` with an empty ``p``: the shape of a parametric function."""
+    import casadi as ca
+
     z, p = ca.SX.sym("z", fn.size1_in(0)), ca.SX.sym("p", 0)
     return ca.Function(fn.name(), [z, p], [fn(z)], ["z", "p"], fn.name_out())
 
@@ -285,6 +292,10 @@ def parametric_model(model: ControlAffineModel) -> ParametricModel:
 
 @model_cache(maxsize=16)
 def _cached(params: AcrobotParams, compiled: bool) -> Acrobot:
+    # Imported here: the code generator pulls in sympy, which a state check (as_state) or a
+    # problem file rejected before its model is built does not need.
+    from .codegen import generate
+
     return Acrobot(params=params, functions=generate(params, compiled=compiled))
 
 

@@ -17,9 +17,8 @@ from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Literal, overload
+from typing import TYPE_CHECKING, Any, Literal, overload
 
-import casadi as ca
 import numpy as np
 
 from .dynamics import Acrobot, ControlAffineModel, as_state, make_acrobot
@@ -31,7 +30,10 @@ from .options import (
     options_class,
     settings_keys,
 )
-from .params import DEFAULT_MODEL, data_dir, read_toml
+from .params import DEFAULT_MODEL, data_dir, load_model, read_toml
+
+if TYPE_CHECKING:
+    import casadi as ca
 
 __all__ = [
     "DEFAULT_DELTA",
@@ -119,6 +121,41 @@ class _DefaultDelta(float):
     __slots__ = ()
 
 
+def _checked_values(
+    z0: object, nx: int, beta: object, eps: object, delta: object
+) -> tuple[np.ndarray, float, float, float]:
+    """``z0, beta, eps, delta`` of a problem, checked and normalised; the checks that need no
+    model, so that a problem file can be rejected before its model is built."""
+    z0_arr = as_state(z0, nx=nx, what="z0")
+    if z0_arr.ndim != 1:
+        raise ValueError(f"z0 must be one state of shape ({nx},), got {z0_arr.shape}")
+    z0_arr = z0_arr.copy()
+    z0_arr.setflags(write=False)
+    beta_v = _positive(beta, "beta")
+    eps_v = _positive(eps, "eps")
+    if isinstance(delta, _DefaultDelta):
+        delta_v: float = _DefaultDelta(min(DEFAULT_DELTA, beta_v))
+    else:
+        delta_v = parse_number(delta, what="delta")
+        if not math.isfinite(delta_v) or not 0.0 <= delta_v <= beta_v:
+            raise ValueError(f"delta must lie in [0, beta] = [0, {beta_v}], got {delta!r}")
+    return z0_arr, beta_v, eps_v, delta_v
+
+
+def _checked_settings(settings: object) -> Mapping[str, Mapping[str, Any]]:
+    """The settings tables, each checked by its options class, frozen."""
+    if not isinstance(settings, Mapping):
+        raise ValueError(f"settings must be a mapping of tables, got {settings!r}")
+    unknown = sorted(set(settings) - set(SETTINGS_KEYS), key=str)
+    if unknown:
+        raise ValueError(f"unknown settings section(s) {unknown}; allowed: {sorted(SETTINGS_KEYS)}")
+    for section, table in settings.items():
+        if not isinstance(table, Mapping):
+            raise ValueError(f"settings [{section}] must be a table, got {table!r}")
+        OPTIONS[section].from_table(table)
+    return MappingProxyType({k: MappingProxyType(dict(v)) for k, v in settings.items()})
+
+
 #: Kick of the global energy law on ``B`` unless the problem gives one, N m.
 DEFAULT_DELTA = 0.01
 
@@ -159,22 +196,12 @@ class Problem:
     description: str = ""
 
     def __post_init__(self) -> None:
-        z0 = as_state(self.z0, nx=self.model.nx, what="z0")
-        if z0.ndim != 1:
-            raise ValueError(f"z0 must be one state of shape ({self.model.nx},), got {z0.shape}")
-        z0 = z0.copy()
-        z0.setflags(write=False)
+        z0, beta, eps, delta = _checked_values(
+            self.z0, self.model.nx, self.beta, self.eps, self.delta
+        )
         object.__setattr__(self, "z0", z0)
-        object.__setattr__(self, "beta", _positive(self.beta, "beta"))
-        object.__setattr__(self, "eps", _positive(self.eps, "eps"))
-        if isinstance(self.delta, _DefaultDelta):
-            delta: float = _DefaultDelta(min(DEFAULT_DELTA, self.beta))
-        else:
-            delta = parse_number(self.delta, what="delta")
-            if not math.isfinite(delta) or not 0.0 <= delta <= self.beta:
-                raise ValueError(
-                    f"delta must lie in [0, beta] = [0, {self.beta}], got {self.delta!r}"
-                )
+        object.__setattr__(self, "beta", beta)
+        object.__setattr__(self, "eps", eps)
         object.__setattr__(self, "delta", delta)
         if isinstance(self.model, Acrobot):
             energies = self.model.equilibrium_energies()
@@ -184,22 +211,7 @@ class Problem:
                     f"eps = {self.eps} must be smaller than the energy range E_uu - E_dd = "
                     f"{gap:.6g} J: the surface Ehat = -eps would lie below the lowest energy"
                 )
-        self._check_settings()
-
-    def _check_settings(self) -> None:
-        if not isinstance(self.settings, Mapping):
-            raise ValueError(f"settings must be a mapping of tables, got {self.settings!r}")
-        unknown = sorted(set(self.settings) - set(SETTINGS_KEYS), key=str)
-        if unknown:
-            raise ValueError(
-                f"unknown settings section(s) {unknown}; allowed: {sorted(SETTINGS_KEYS)}"
-            )
-        for section, table in self.settings.items():
-            if not isinstance(table, Mapping):
-                raise ValueError(f"settings [{section}] must be a table, got {table!r}")
-            OPTIONS[section].from_table(table)
-        frozen = {k: MappingProxyType(dict(v)) for k, v in self.settings.items()}
-        object.__setattr__(self, "settings", MappingProxyType(frozen))
+        object.__setattr__(self, "settings", _checked_settings(self.settings))
 
     @overload
     def options(self, method: Literal["feedback"]) -> FeedbackOptions: ...
@@ -315,13 +327,20 @@ def _problem_from_table(
         for i, v in enumerate(z0):
             if not math.isfinite(v):
                 raise ValueError(f"z0[{i}] is non-finite (NaN or inf), got {z0_raw[i]!r}")
+        params = load_model(model_ref)
+        beta, eps = table["beta"], table.get("eps", 0.1)
+        # Absent: the default, which follows beta (a delta nobody wrote is never blamed).
+        delta = table.get("delta", _DefaultDelta(DEFAULT_DELTA))
+        # Everything that needs no model is checked before the model is built (seconds of
+        # symbolic work on a first run), so that a bad file is answered at once.
+        _checked_values(np.array(z0), Acrobot.nx, beta, eps, delta)
+        _checked_settings(settings)
         return Problem(
-            model=make_acrobot(model_ref),
+            model=make_acrobot(params),
             z0=np.array(z0),
-            beta=table["beta"],
-            eps=table.get("eps", 0.1),
-            # Absent: the default, which follows beta (a delta nobody wrote is never blamed).
-            delta=table.get("delta", _DefaultDelta(DEFAULT_DELTA)),
+            beta=beta,
+            eps=eps,
+            delta=delta,
             name=str(table.get("name", default_name)),
             settings=settings,
             description=str(table.get("description", "")),

@@ -8,7 +8,9 @@ as a median over repeats, against a baseline measured in the same run:
 * ``compare`` on a never-seen parameter set (a model file with a new ``m2`` each repeat)
   against the default preset, both on a warm cache: the compiled code takes the parameters as
   an input, so a new model should compile nothing;
-* ``acrobot-ocp --help`` against ``python -c "import numpy"``: the cost of starting the CLI.
+* ``acrobot-ocp --help`` against ``python -c "import numpy"``: the cost of starting the CLI;
+* ``acrobot-ocp solve`` on a problem file with an input error (a ``z0`` of length 3) against
+  the same baseline: a bad file must be answered before the model is built.
 
 Each cache is a private temporary folder (``ACROBOT_OCP_CACHE``), so the user's cache is
 neither used nor touched. Run ``python benchmarks/bench_startup.py`` (several minutes: every
@@ -43,13 +45,14 @@ def _cli() -> list[str]:
     return [exe] if exe else [sys.executable, "-c", "from acrobot_ocp.cli import main; main()"]
 
 
-def _run(argv: Sequence[str], cache: Path) -> float:
-    """Wall time of one fresh process; a failure stops the benchmark with its output."""
+def _run(argv: Sequence[str], cache: Path, *, fails: bool = False) -> float:
+    """Wall time of one fresh process; an exit status other than the expected one (zero, or
+    non-zero when ``fails``) stops the benchmark with the process's output."""
     env = {**os.environ, "ACROBOT_OCP_CACHE": str(cache), "PYTHONPATH": str(ROOT)}
     start = time.perf_counter()
     proc = subprocess.run(argv, env=env, capture_output=True, text=True, check=False)
     elapsed = time.perf_counter() - start
-    if proc.returncode != 0:
+    if (proc.returncode != 0) != fails:
         raise RuntimeError(f"{' '.join(argv)} failed ({proc.returncode}):\n{proc.stderr[-2000:]}")
     return elapsed
 
@@ -72,7 +75,7 @@ def _median(times: list[float]) -> float:
 
 
 def main(quick: bool = False) -> str:
-    """Run the three comparisons and return the Markdown table (with a machine header)."""
+    """Run the four comparisons and return the Markdown table (with a machine header)."""
     repeat = 1 if quick else 3
     cli = _cli()
     rng = random.Random(20261220)
@@ -98,6 +101,12 @@ def main(quick: bool = False) -> str:
         numpy = [_run([sys.executable, "-c", "import numpy"], warm) for _ in range(2 * repeat + 1)]
         rows.append(["acrobot-ocp --help", _median(helps), 'python -c "import numpy"'])
         rows[-1] += [_median(numpy), _median(helps) / _median(numpy)]
+
+        bad = tmp_path / "bad_z0.toml"
+        bad.write_text("z0 = [0.1, 0.2, 0.3]\nbeta = 1.0\n")
+        errors = [_run([*cli, "solve", str(bad)], warm, fails=True) for _ in range(2 * repeat + 1)]
+        rows.append(["acrobot-ocp solve bad_z0.toml", _median(errors), 'python -c "import numpy"'])
+        rows[-1] += [_median(numpy), _median(errors) / _median(numpy)]
 
     table = markdown_table(
         rows,
