@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import inspect
 import os
 import platform
 import shutil
@@ -38,7 +39,7 @@ import numpy as np
 import sympy as sp
 
 from .caching import model_cache
-from .model import SymbolicModel, derive
+from .model import SymbolicModel, derivation_key, derive, load_entry, store_entry
 from .params import AcrobotParams
 
 __all__ = [
@@ -90,19 +91,67 @@ def _sources(model: SymbolicModel) -> dict[str, tuple[sp.Matrix, bool]]:
     }
 
 
+def _modules(module: str) -> list[object] | str:
+    return [_CASADI_MATH] if module == "casadi" else module
+
+
+#: The Python source sympy printed for each ``(name, module)``, as read from the disk cache
+#: (``None`` until read): printing with common-subexpression elimination is most of the cost
+#: of building a model's back ends, and the source depends only on :func:`derivation_key`.
+_PRINTED: list[dict[tuple[str, str], str] | None] = [None]
+
+
+def _printed_path() -> tuple[Path, str]:
+    key = derivation_key()
+    return cache_dir() / f"lambdified_{key}.pickle", key
+
+
+def _printed() -> dict[tuple[str, str], str]:
+    printed = _PRINTED[0]
+    if printed is None:
+        stored = load_entry(*_printed_path())
+        printed = _PRINTED[0] = dict(stored) if isinstance(stored, dict) else {}
+    return printed
+
+
+@model_cache(maxsize=4)
+def _namespace(module: str) -> dict[str, object]:
+    """The globals lambdify gives the functions it prints for ``module`` (``sin`` and the like
+    bound to that module's functions)."""
+    x = sp.Symbol("x")
+    return dict(sp.lambdify([x], x, modules=_modules(module)).__globals__)
+
+
+def _from_source(source: str, module: str) -> Callable[..., list] | None:
+    """The function of a printed source, in the namespace lambdify gives ``module``."""
+    namespace = dict(_namespace(module))
+    try:
+        # Our own printed code, read back only when its checksum and key match (as the
+        # compiled library beside it is loaded).
+        exec(compile(source, "<acrobot_ocp lambdified>", "exec"), namespace)
+        fn = namespace["_lambdifygenerated"]
+    except Exception:  # a source that does not run is printed again
+        return None
+    return fn if callable(fn) else None
+
+
 @model_cache(maxsize=64)
 def _lambdified(name: str, module: str) -> tuple[Callable[..., list], tuple[int, ...]]:
-    """Lambdify one model function, with the constants as trailing arguments (cached)."""
+    """Lambdify one model function, with the constants as trailing arguments (cached in memory,
+    and its printed source on disk)."""
     model = derive()
     expr, with_lam = _sources(model)[name]
-    args = [*model.z, *(model.lam if with_lam else []), *model.constants]
-    flat = list(expr)
-    if module == "casadi":
-        fn = sp.lambdify(args, flat, modules=[_CASADI_MATH], cse=True)
-    else:
-        fn = sp.lambdify(args, flat, modules=module, cse=True)
     # Column vectors come out as 1-D arrays, matrices as 2-D.
     shape: tuple[int, ...] = (expr.shape[0],) if expr.shape[1] == 1 else tuple(expr.shape)
+    printed = _printed()
+    source = printed.get((name, module))
+    fn = _from_source(source, module) if isinstance(source, str) else None
+    if fn is None:
+        args = [*model.z, *(model.lam if with_lam else []), *model.constants]
+        fn = sp.lambdify(args, list(expr), modules=_modules(module), cse=True)
+        with contextlib.suppress(OSError, TypeError):  # no source to keep: print next time
+            printed[(name, module)] = inspect.getsource(fn)
+            store_entry(*_printed_path(), printed)
     return fn, shape
 
 

@@ -9,17 +9,38 @@ surface ``S`` and the derivatives the costate and second-order computations need
 The derivation is carried out in the physical parameters ``m1 .. I2`` and then rewritten,
 by an invertible change of parameters, in the paper's constants ``c1 .. c5``; the numerical
 model substitutes the values of :class:`~acrobot_ocp.params.AcrobotParams`.
+
+The derivation takes seconds of symbolic work, so its result is also kept on disk, beside the
+compiled code (:func:`~acrobot_ocp.codegen.cache_dir`), under a key of everything it depends
+on (:func:`derivation_key`); see :func:`cached_derivation`.
 """
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import importlib.metadata
+import os
+import pickle
+import sys
+import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 
 import sympy as sp
 
 from .caching import model_cache
 
-__all__ = ["SymbolicModel", "derive", "physical_symbols"]
+__all__ = [
+    "SymbolicModel",
+    "cached_derivation",
+    "derivation_count",
+    "derivation_key",
+    "derive",
+    "load_entry",
+    "physical_symbols",
+    "store_entry",
+]
 
 
 def physical_symbols() -> dict[str, sp.Symbol]:
@@ -157,7 +178,103 @@ def _to_constants(expr: sp.Expr, c: dict[str, sp.Symbol]) -> sp.Expr:
 
 @model_cache(maxsize=1)
 def derive() -> SymbolicModel:
-    """Derive the acrobot symbolically (cached; the result is immutable).
+    """Derive the acrobot symbolically (cached in memory and on disk; the result is immutable).
+
+    Returns
+    -------
+    SymbolicModel
+        All expressions in the constants ``c1 .. c5, g, b1, b2``; see :func:`cached_derivation`
+        for the disk cache.
+    """
+    return cached_derivation()
+
+
+def _version(dist: str) -> str:
+    try:
+        return importlib.metadata.version(dist)
+    except importlib.metadata.PackageNotFoundError:  # pragma: no cover - a vendored copy
+        return "unknown"
+
+
+def derivation_key() -> str:
+    """Key of the derivation's disk cache: a hash of what the cached expressions and the code
+    printed from them depend on (the source of this module and of
+    :mod:`acrobot_ocp.codegen`, the sympy and casadi versions, the Python version)."""
+    here = Path(__file__)
+    digest = hashlib.sha256()
+    for source in (here, here.with_name("codegen.py")):
+        digest.update(source.read_bytes() if source.exists() else b"")
+    parts = (_version("sympy"), _version("casadi"), f"{sys.version_info[:2]}")
+    digest.update("|".join(parts).encode())
+    return digest.hexdigest()[:16]
+
+
+def load_entry(path: Path, key: str) -> object | None:
+    """The value stored by :func:`store_entry` under ``key``, or ``None`` when the file is
+    missing, damaged, or holds another key: a cache entry is used only when it checks out."""
+    try:
+        data = path.read_bytes()
+        digest, payload = data[:32], data[32:]
+        if hashlib.sha256(payload).digest() != digest:
+            return None
+        stored_key, value = pickle.loads(payload)
+    except Exception:  # any damage (truncated, unreadable, foreign pickle) means: rebuild
+        return None
+    return value if stored_key == key else None
+
+
+def store_entry(path: Path, key: str, value: object) -> None:
+    """Write ``value`` under ``key`` atomically (a reader sees the old file or the new one,
+    never half of one); a cache that cannot be written is skipped silently."""
+    payload = pickle.dumps((key, value), protocol=pickle.HIGHEST_PROTOCOL)
+    tmp = None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(hashlib.sha256(payload).digest() + payload)
+        os.replace(tmp, path)
+    except OSError:  # a read-only or full cache directory: the next run derives again
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+
+
+_DERIVATIONS = [0]
+
+
+def derivation_count() -> int:
+    """How many times this process has carried out the symbolic derivation (misses of the
+    memory and disk caches): zero for a run that only reads the disk cache."""
+    return _DERIVATIONS[0]
+
+
+def cached_derivation(directory: Path | None = None) -> SymbolicModel:
+    """The derivation read from the disk cache, or derived and stored there.
+
+    Parameters
+    ----------
+    directory : Path, optional
+        Cache directory; default :func:`~acrobot_ocp.codegen.cache_dir`. The entry is named by
+        :func:`derivation_key`; a damaged entry, or one of another key, is derived again and
+        replaced, never used.
+    """
+    if directory is None:
+        from .codegen import cache_dir  # deferred: codegen imports this module
+
+        directory = cache_dir()
+    key = derivation_key()
+    path = Path(directory) / f"derivation_{key}.pickle"
+    model = load_entry(path, key)
+    if isinstance(model, SymbolicModel):
+        return model
+    model = _derive()
+    store_entry(path, key, model)
+    return model
+
+
+def _derive() -> SymbolicModel:
+    """Derive the acrobot symbolically.
 
     Returns
     -------
@@ -178,6 +295,7 @@ def derive() -> SymbolicModel:
     so that ``zdot = f(z) + b u`` with ``b = (0, 0, 0, 1)``. Without damping
     ``dE/dt = chi u`` with ``chi = (D^-1 p)_2`` (passivity).
     """
+    _DERIVATIONS[0] += 1
     s = physical_symbols()
     c = {f"c{i}": sp.Symbol(f"c{i}", positive=True) for i in range(1, 6)}
     g, b1, b2 = s["g"], s["b1"], s["b2"]

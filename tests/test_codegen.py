@@ -187,3 +187,47 @@ def test_casadi_function_signatures():
             np.testing.assert_allclose(
                 np.array(jac(zk)), np.array(funcs.casadi["jac_f"](zk)), rtol=1e-12, atol=1e-12
             )
+
+
+_PRINT_VALUES = """
+import sys
+import numpy as np
+from acrobot_ocp.dynamics import make_acrobot
+from acrobot_ocp.model import derivation_count
+a = make_acrobot()
+rng = np.random.default_rng(1)
+z, lam = rng.normal(size=(20, 4)), rng.normal(size=(20, 4))
+parts = [a.f(z), a.jac_f(z), a.lam_f_zz(z, lam), a.f(z[0]), a.lam_f_zz(z[0], lam[0]),
+         np.array(a.casadi["lam_f_zz"](z[0], lam[0])),
+         np.array(a.parametric["f"](z[1], a.parameter_vector))]
+print(derivation_count(), np.concatenate([np.ravel(p) for p in parts]).tobytes().hex())
+"""
+
+
+def test_disk_cache_of_the_derivation_gives_the_same_numbers(tmp_path):
+    """A fresh process on a warm cache derives nothing and evaluates bit for bit what the
+    first one did; a damaged cache entry is rebuilt, with the same numbers."""
+    import os
+    import sys
+
+    env = {**os.environ, "ACROBOT_OCP_CACHE": str(tmp_path)}
+
+    def run() -> tuple[str, str]:
+        out = subprocess.run(
+            [sys.executable, "-c", _PRINT_VALUES],
+            capture_output=True,
+            text=True,
+            check=True,
+            env=env,
+            timeout=600,
+        ).stdout.split()
+        return out[0], out[1]
+
+    derived, cold = run()
+    assert derived == "1"
+    entries = sorted(p.name for p in tmp_path.glob("*.pickle"))
+    assert [n.split("_")[0] for n in entries] == ["derivation", "lambdified"]
+    assert run() == ("0", cold)
+    for entry in tmp_path.glob("*.pickle"):
+        entry.write_bytes(entry.read_bytes()[:-7])  # truncated: fails its checksum
+    assert run() == ("1", cold)

@@ -166,3 +166,42 @@ def test_derive_is_cached_and_free_symbols(m, sym):
     allowed = set(m.constants) | set(m.z) | {m.u, m.eps} | set(m.lam)
     assert m.f.free_symbols <= allowed - {m.u, m.eps} - set(m.lam)
     assert m.lam_f_zz.free_symbols <= allowed - {m.u, m.eps}
+
+
+def test_derivation_cache_round_trip_and_rebuild_on_a_damaged_entry(tmp_path, m):
+    from acrobot_ocp.model import (
+        cached_derivation,
+        derivation_count,
+        derivation_key,
+        load_entry,
+        store_entry,
+    )
+
+    key = derivation_key()
+    path = tmp_path / f"derivation_{key}.pickle"
+    store_entry(path, key, m)
+    before = derivation_count()
+    read = cached_derivation(tmp_path)
+    assert derivation_count() == before  # read from disk, not derived
+    assert read.f == m.f and read.lam_f_zz == m.lam_f_zz and read.E == m.E
+    assert read.equilibrium_energies == m.equilibrium_energies
+
+    # An entry of another key (stale code or versions) or with damaged bytes is not used.
+    assert load_entry(path, "another key") is None
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    path.write_bytes(bytes(data))
+    assert load_entry(path, key) is None
+    rebuilt = cached_derivation(tmp_path)
+    assert derivation_count() == before + 1
+    assert rebuilt.f == m.f
+    assert isinstance(load_entry(path, key), type(m))  # replaced by a good entry
+
+
+def test_derivation_cache_skips_an_unwritable_directory(tmp_path, m):
+    from acrobot_ocp.model import load_entry, store_entry
+
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    store_entry(blocker / "entry.pickle", "k", m)  # no exception: the cache is optional
+    assert load_entry(blocker / "entry.pickle", "k") is None

@@ -305,3 +305,36 @@ def test_bad_model_file_of_a_problem_names_both_files_and_the_key(tmp_path, key,
     with pytest.raises(ValueError, match=rf"p\.toml: .*bad_model\.toml: .*{pattern}") as info:
         load_problem(path)
     assert "\n" not in str(info.value)
+
+
+BAD_FILES = {
+    "z0-length": "z0 = [0.1, 0.2, 0.3]\nbeta = 1.0\n",
+    "N-fraction": 'z0 = ["pi", 0, 0.5, 0.5]\nbeta = 1.0\n[direct]\nN = 50.7\n',
+    "beta-negative": 'z0 = ["pi", 0, 0.5, 0.5]\nbeta = -1.0\n',
+    "eps-word": 'z0 = ["pi", 0, 0.5, 0.5]\nbeta = 1.0\neps = "abc"\n',
+    "delta-above-beta": 'z0 = ["pi", 0, 0.5, 0.5]\nbeta = 0.5\ndelta = 0.6\n',
+}
+
+
+@pytest.mark.parametrize("text", list(BAD_FILES.values()), ids=list(BAD_FILES))
+def test_bad_problem_file_is_answered_before_the_model_is_built(tmp_path, text):
+    """No symbolic derivation or code generator is loaded to reject a bad value: a fresh
+    process answers without importing sympy (what the model build needs)."""
+    import subprocess
+    import sys
+
+    path = _write(tmp_path, text)
+    script = (
+        "import sys\n"
+        "from acrobot_ocp.problem import load_problem\n"
+        "try:\n"
+        f"    load_problem({str(path)!r})\n"
+        "except ValueError as exc:\n"
+        "    print('error:', exc)\n"
+        "print('sympy' in sys.modules, 'acrobot_ocp.codegen' in sys.modules)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, check=True, timeout=120
+    ).stdout
+    assert "error: " in out and str(path) in out
+    assert out.strip().splitlines()[-1] == "False False"
