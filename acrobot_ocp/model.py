@@ -196,6 +196,7 @@ def _version(dist: str) -> str:
         return "unknown"
 
 
+@model_cache(maxsize=1)
 def derivation_key() -> str:
     """Key of the derivation's disk cache: a hash of what the cached expressions and the code
     printed from them depend on (the source of this module and of
