@@ -23,6 +23,7 @@ import numpy as np
 
 from ..caching import model_cache
 from ..dynamics import ControlAffineModel, ParametricModel, parametric_model
+from ..integrators import rk4
 
 __all__ = ["CVODES", "RK4", "Method", "build_nlp", "terminal_in_eps"]
 
@@ -82,14 +83,7 @@ class _Built:
 
 def _rk4_step(f: Callable[[Any], Any], b: ca.DM, z: Any, u: Any, h: Any, substeps: int) -> Any:
     """``substeps`` classic RK4 steps of ``zdot = f(z) + b u`` over the time ``h``."""
-    dt = h / substeps
-    for _ in range(substeps):
-        k1 = f(z) + b * u
-        k2 = f(z + dt / 2 * k1) + b * u
-        k3 = f(z + dt / 2 * k2) + b * u
-        k4 = f(z + dt * k3) + b * u
-        z = z + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return z
+    return rk4(lambda y: f(y) + b * u, z, h, substeps)
 
 
 def _terminal_in_eps(model: ControlAffineModel) -> tuple[ca.Function, ca.Function] | None:
