@@ -109,7 +109,7 @@ def test_solve_stops_inside_ipopt(tmp_path, delay):
 
 @pytest.mark.parametrize(
     ("after", "delay"),
-    [("first", 0.3), ("first", 2.0), ("second", 1.0), ("second", 6.0)],
+    [("first", 0.3), ("first", 2.0), ("second", 1.0), ("second", 2.5)],
     ids=["case1-direct", "case1-later", "case2-start", "case2-later"],
 )
 def test_compare_keeps_the_finished_cases(tmp_path, after, delay):
@@ -129,6 +129,12 @@ def test_compare_keeps_the_finished_cases(tmp_path, after, delay):
     assert elapsed < EXIT_LIMIT, f"exited {elapsed:.1f} s after SIGINT"
     doc = _document(out)
     names = [case["problem"]["name"] for case in doc["cases"]]
-    assert names == ([] if after == "first" else ["table1_case3"])
+    # Whether the first case had finished when the signal came is the process's own word
+    # (its successor's progress line), not the clock's: a fast machine finishes case 3 early.
+    second_started = any(line.startswith("[2/2]") for line in run.lines)
+    if second_started:
+        assert names == ["table1_case3"], run.lines
+    else:  # the signal came before case 2 began; case 3 may have just been recorded
+        assert names in ([], ["table1_case3"]), run.lines
     for case in doc["cases"]:
         assert case["optimal"]["tf"] > 0 and case["status"] == "ok"
