@@ -264,8 +264,8 @@ def test_field_options_of_refine_are_settings_keys():
 def _documented_keys(doc: str, table: str) -> set[str]:
     """Keys a solver's docstring lists after "``[table]`` table" (up to "explicit" or a break)."""
     start = doc.find(f"``[{table}]`` table")
-    if start < 0:
-        pytest.skip(f"the docstring no longer lists its [{table}] keys")
+    # A solver that stops documenting its table's keys fails here, rather than skipping.
+    assert start >= 0, f"the docstring no longer lists its [{table}] keys"
     text = doc[start:]
     ends = [i for i in (text.lower().find("explicit"), text.find("\n\n")) if i > 0]
     return set(re.findall(r"``([A-Za-z_]\w*)``", text[: min(ends)]))
