@@ -20,12 +20,10 @@ Modules, in the order of a solve:
 * :mod:`.solve` -- :func:`solve_min_time`.
 """
 
-from .attempt import ipopt_options as _ipopt_options  # noqa: F401 (tests, benchmarks)
 from .result import OCPResult, count_switches
 from .solve import solve_min_time
 from .strategies import DEFAULT_CHAIN, STRATEGIES
 from .transcription import CVODES, RK4, Method
-from .transcription import _build as _build  # the tests reach the transcription
 from .transcription import _rk4_step as _rk4_step
 
 __all__ = [

@@ -400,18 +400,6 @@ def _build_cvodes(
 
 
 @model_cache(maxsize=32)
-def _build(
-    model: ControlAffineModel,
-    N: int,
-    method: Method,
-    ipopt: tuple[tuple[str, Any], ...],
-    eps_key: float | None,
-) -> _Built:
-    if isinstance(method, RK4):
-        return _build_rk4(model, N, method, ipopt, eps_key)
-    return _build_cvodes(model, N, method, ipopt, eps_key)
-
-
 def build_nlp(
     model: ControlAffineModel,
     N: int,
@@ -424,4 +412,6 @@ def build_nlp(
     ``eps_key`` is ``None`` when ``eps`` is an NLP parameter (see :func:`terminal_in_eps`),
     otherwise the ``eps`` baked into the terminal constraint.
     """
-    return _build(model, N, method, ipopt, eps_key)
+    if isinstance(method, RK4):
+        return _build_rk4(model, N, method, ipopt, eps_key)
+    return _build_cvodes(model, N, method, ipopt, eps_key)
