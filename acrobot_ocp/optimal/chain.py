@@ -41,11 +41,7 @@ from .starts import Starts, collect_starts
 from .switching import solve_switching_times
 from .timing import Stopwatch, timed
 
-__all__ = ["RefineSettings", "read_settings", "refine"]
-
-
-#: The settings of :func:`refine`: its ``[optimal]`` options and its arguments.
-RefineSettings = RefineOptions
+__all__ = ["read_settings", "refine"]
 
 
 def read_settings(problem: Problem, **given: Any) -> RefineOptions:

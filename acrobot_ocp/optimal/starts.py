@@ -24,7 +24,7 @@ from .search import Start
 from .timing import Stopwatch
 
 if TYPE_CHECKING:
-    from .chain import RefineSettings
+    from ..options import RefineOptions
 
 __all__ = ["FIELD_HORIZON", "Starts", "collect_starts"]
 
@@ -65,7 +65,7 @@ def collect_starts(
     problem: Problem,
     direct: Any,
     feedback: Any,
-    settings: RefineSettings,
+    settings: RefineOptions,
     executor: Executor,
     clock: Stopwatch,
 ) -> Starts:
@@ -132,7 +132,7 @@ def _direct_starts(problem: Problem, directs: list[Any], out: Starts) -> None:
 
 
 def _field_starts(
-    problem: Problem, settings: RefineSettings, executor: Executor, out: Starts
+    problem: Problem, settings: RefineOptions, executor: Executor, out: Starts
 ) -> None:
     """The earliest distinct extremals of a field sampled up to ``FIELD_HORIZON`` times the
     better known final time."""
