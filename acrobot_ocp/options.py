@@ -41,6 +41,12 @@ __all__ = [
 
 _O = TypeVar("_O", bound="_Options")
 
+#: Default step-size bound of the optimal chain's accurate integration, s (tf moves < 1e-10
+#: when halved).
+H_FINE = 0.005
+#: Step-size bound of the search phase (multi-start candidates), s; states to ~1e-6 there.
+H_COARSE = 0.03
+
 
 class _Invalid(Exception):
     """A value outside its rule; the caller adds the source and the key."""
@@ -439,8 +445,8 @@ class RefineOptions(_Options):
     field_starts: int = _option(4, Rule("int", low=0))
     # Arguments of refine only: the defaults of its signature.
     processes: int | None = _argument(None, Rule("int", low=0, strict=True, optional=True))
-    h_max: float = _argument(0.005, _POSITIVE)
-    h_search: float = _argument(0.03, _POSITIVE)
+    h_max: float = _argument(H_FINE, _POSITIVE)
+    h_search: float = _argument(H_COARSE, _POSITIVE)
     check_doubling: bool = _argument(True, Rule("bool"))
     verify_pmp: bool = _argument(True, Rule("bool"))
     neighbours: bool = _argument(True, Rule("bool"))

@@ -21,6 +21,7 @@ import numpy as np
 from ..caching import model_cache
 from ..dynamics import ControlAffineModel, ParametricModel, parametric_model
 from ..integrators import compile_step, extrapolated_midpoint
+from ..options import H_COARSE, H_FINE
 from ..problem import Problem
 from ..terminal import terminal_derivatives
 
@@ -43,10 +44,6 @@ __all__ = [
 #: Arc durations, controls or multipliers: a sequence or an array of floats.
 Floats = Sequence[float] | np.ndarray
 
-#: Default step-size bound of the accurate integration, s (tf moves < 1e-10 when halved).
-H_FINE = 0.005
-#: Step-size bound of the search phase (multi-start candidates), s; states to ~1e-6 there.
-H_COARSE = 0.03
 #: Default number of stages of the extrapolation (order 2 * stages).
 STAGES = 6
 
