@@ -34,7 +34,7 @@ from scipy.stats import norm, qmc
 
 from .caching import model_cache
 from .dynamics import ParametricModel, parametric_model
-from .integrators import compile_step, rk4
+from .integrators import compile_step, costate_rhs, rk4
 from .io import to_plain
 from .parallel import Executor, ForkedProcesses, Serial
 from .problem import Problem
@@ -57,8 +57,7 @@ def _costate_step(model: ParametricModel) -> ca.Function:
     def rhs(w: Any) -> Any:
         z, lam = w[:nx], w[nx:]
         u = -beta * ca.sign(ca.dot(b, lam))
-        # lamdot = -(df/dz)^T lam, as integrators.costate_rhs, with p an input.
-        return ca.vertcat(f(z, p) + b * u, -ca.mtimes(jac(z, p).T, lam))
+        return ca.vertcat(f(z, p) + b * u, costate_rhs(lambda x: jac(x, p), z, lam))
 
     w = rk4(rhs, y, h)
     lam = w[nx:] / ca.norm_2(w[nx:])

@@ -9,8 +9,8 @@ speed, compiles with :func:`compile_step`.
 - :func:`rk4`: the classical fourth-order Runge-Kutta step, with equal substeps.
 - :func:`extrapolated_midpoint`: one Gragg-Bulirsch-Stoer step (explicit midpoint rule with
   Aitken-Neville extrapolation on a fixed step sequence), order ``2 stages``.
-- :func:`costate_rhs` and :func:`state_costate_rhs`: ``lamdot = -(df/dz)^T lam`` for the
-  Hamiltonian ``H = lam^T (f(z) + b u)``, alone and stacked with the state equation.
+- :func:`costate_rhs`: ``lamdot = -(df/dz)^T lam`` for the Hamiltonian
+  ``H = lam^T (f(z) + b u)``.
 """
 
 from __future__ import annotations
@@ -19,17 +19,14 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import casadi as ca
-import numpy as np
 
 from .codegen import compile_functions
-from .dynamics import ControlAffineModel
 
 __all__ = [
     "compile_step",
     "costate_rhs",
     "extrapolated_midpoint",
     "rk4",
-    "state_costate_rhs",
 ]
 
 #: A right-hand side ``y -> ydot`` on CasADi symbols (a callable or a ``casadi.Function``).
@@ -108,22 +105,12 @@ def extrapolated_midpoint(rhs: RHS, x: Any, H: Any, stages: int) -> Any:
     return table[-1][-1]
 
 
-def costate_rhs(jac_f: ca.Function, z: Any, lam: Any) -> Any:
+def costate_rhs(jac_f: Callable[[Any], Any], z: Any, lam: Any) -> Any:
     """``lamdot = -(df/dz)^T lam``: the costate equation of ``H = lam^T (f(z) + b u)``.
 
     ``b`` is constant, so the control does not enter; ``jac_f`` is ``z -> df/dz``.
     """
     return -ca.mtimes(jac_f(z).T, lam)
-
-
-def state_costate_rhs(model: ControlAffineModel, y: Any, u: Any) -> Any:
-    """``(zdot, lamdot)`` for ``y = (z, lam)`` under the control ``u`` (a symbol or an
-    expression of ``y``, e.g. ``-beta sign(b^T lam)``)."""
-    nx = int(model.nx)
-    b = ca.DM(np.asarray(model.b, dtype=float))
-    z = y[:nx]
-    zdot = model.casadi["f"](z) + b * u
-    return ca.vertcat(zdot, costate_rhs(model.casadi["jac_f"], z, y[nx:]))
 
 
 def compile_step(

@@ -20,7 +20,7 @@ import numpy as np
 
 from ..caching import model_cache
 from ..dynamics import ControlAffineModel, ParametricModel, parametric_model
-from ..integrators import compile_step, extrapolated_midpoint
+from ..integrators import compile_step, costate_rhs, extrapolated_midpoint
 from ..options import H_COARSE, H_FINE
 from ..problem import Problem
 from ..terminal import terminal_derivatives
@@ -64,8 +64,7 @@ def _step_sx(model: ParametricModel, costate: bool, stages: int) -> ca.Function:
         zdot = f(y[:nx], p) + b * u
         if not costate:
             return zdot
-        # lamdot = -(df/dz)^T lam, as integrators.costate_rhs, with p an input.
-        return ca.vertcat(zdot, -ca.mtimes(jac(y[:nx], p).T, y[nx:]))
+        return ca.vertcat(zdot, costate_rhs(lambda z: jac(z, p), y[:nx], y[nx:]))
 
     return ca.Function("step", [x, h, u, p], [extrapolated_midpoint(rhs, x, h, stages)])
 
