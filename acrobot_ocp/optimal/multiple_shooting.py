@@ -1,0 +1,216 @@
+"""Multiple shooting of the switching-time problem, for long horizons.
+
+Over a long horizon the final state of the acrobot's chaotic flow depends on the first
+switching times with a sensitivity that grows like ``exp(L tf)``: on a 10 s swing-up with weak
+torque a change of 1e-6 s in the first switch moves the final energy by more than the whole
+tolerance, and the single-shooting problem of :mod:`~acrobot_ocp.optimal.switching` (the
+durations only) has a landscape that IPOPT cannot descend. Here every arc is cut into
+segments of at most :data:`SEGMENT` seconds and the state at the start of every segment is a
+variable, tied to the end of the previous segment by a continuity constraint: each constraint
+depends on one short segment only, so its linearisation holds over the step IPOPT takes.
+
+The solution is the same problem's (the continuity constraints eliminate the node states), so
+its durations and the multiplier of ``g`` feed the single-shooting Newton polish and every later
+stage unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..caching import model_cache
+from ..dynamics import ControlAffineModel
+from ..interrupts import check_interrupted
+from ..problem import Problem
+from ..terminal import terminal_constraint
+from .flow import Floats, arc_flow, steps_for
+
+__all__ = [
+    "MS_HORIZON",
+    "SEGMENT",
+    "Layout",
+    "layout_for",
+    "node_states",
+    "node_times",
+    "solve_in_box_ms",
+]
+
+#: Starts whose horizon (the sum of their durations, s) exceeds this are solved by multiple
+#: shooting; shorter ones by single shooting, where it is as robust and cheaper.
+MS_HORIZON = 6.0
+
+#: The longest shooting segment, s.
+SEGMENT = 0.5
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Segments per arc and integration steps per segment of arc ``k``."""
+
+    segments: tuple[int, ...]
+    steps: tuple[int, ...]
+
+    @property
+    def n_nodes(self) -> int:
+        """The node states that are variables: every segment start but the first (``z0``)."""
+        return sum(self.segments) - 1
+
+
+def layout_for(durations: Floats, h_max: float, segment: float = SEGMENT) -> Layout:
+    """Segments of at most ``segment`` s per arc, and steps of at most ``h_max`` s in each."""
+    segs = tuple(max(1, math.ceil(max(float(d), 0.0) / segment)) for d in durations)
+    steps = tuple(steps_for([float(d) / n], h_max)[0] for d, n in zip(durations, segs, strict=True))
+    return Layout(segs, steps)
+
+
+def node_times(d: Floats, layout: Layout) -> np.ndarray:
+    """The start time of every segment but the first, shape ``(n_nodes,)``."""
+    ends = [
+        t0 + (i + 1) * float(dk) / n
+        for t0, dk, n in zip(np.cumsum([0.0, *d[:-1]]), d, layout.segments, strict=True)
+        for i in range(n)
+    ]
+    return np.array(ends[:-1])
+
+
+def node_states(
+    problem: Problem,
+    controls: Floats,
+    d: Floats,
+    layout: Layout,
+    stages: int,
+    anchors: tuple[np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
+    """A guess of the node states, shape ``(n_nodes, nx)``: the flow of the arcs from ``z0``,
+    restarted from every anchor ``(times, states)`` it passes (the nodes of an earlier
+    solution), so that a structure changed by a round inherits the earlier solution's states
+    instead of a forward flow that diverges from it over a long horizon."""
+    t_anchor, z_anchor = (np.zeros(0), np.zeros((0, 0))) if anchors is None else anchors
+    z = np.asarray(problem.z0, dtype=float)
+    t = 0.0
+    out = []
+    for k, (n, steps) in enumerate(zip(layout.segments, layout.steps, strict=True)):
+        flow = arc_flow(problem.model, steps, False, stages)
+        h = float(d[k]) / n
+        for _ in range(n):
+            inside = np.nonzero((t_anchor > t + 1e-12) & (t_anchor <= t + h))[0]
+            if inside.size:
+                a = int(inside[-1])
+                z = np.array(flow(z_anchor[a], t + h - t_anchor[a], float(controls[k])))
+            else:
+                z = np.array(flow(z, h, float(controls[k])))
+            z = z.reshape(-1)
+            t += h
+            out.append(z)
+    return np.array(out[:-1]).reshape(-1, int(problem.model.nx))
+
+
+def _ms_ipopt(tol: float, max_iter: int) -> tuple[tuple[str, Any], ...]:
+    """IPOPT with the exact Hessian: the node states make the problem sparse and each
+    constraint mildly non-linear, where a quasi-Newton Hessian stalls."""
+    return tuple(
+        sorted(
+            {
+                "print_level": 0,
+                "sb": "yes",
+                "tol": tol,
+                "constr_viol_tol": tol,
+                "acceptable_tol": 1e3 * tol,
+                "max_iter": int(max_iter),
+                "mu_strategy": "adaptive",
+            }.items()
+        )
+    )
+
+
+@model_cache(maxsize=128)
+def _ms_solver(
+    model: ControlAffineModel, eps: float, layout: Layout, stages: int, ipopt: tuple
+) -> ca.Function:
+    """IPOPT on ``min sum d`` over ``x = (d, S)``: continuity at the nodes and ``g = 0``."""
+    nx = int(model.nx)
+    m = len(layout.segments)
+    g_fun, _ = terminal_constraint(model, eps)
+    d = ca.MX.sym("d", m)
+    S = ca.MX.sym("S", nx, layout.n_nodes)
+    p = ca.MX.sym("p", nx + m)  # z0, arc controls
+    z: Any = p[:nx]
+    cons = []
+    j = 0
+    for k, (n, steps) in enumerate(zip(layout.segments, layout.steps, strict=True)):
+        flow = arc_flow(model, steps, False, stages)
+        for _ in range(n):
+            end = flow(z, d[k] / n, p[nx + k])
+            if j < layout.n_nodes:
+                cons.append(end - S[:, j])
+                z = S[:, j]
+            else:
+                cons.append(g_fun(end))
+            j += 1
+    nlp = {"x": ca.vertcat(d, ca.vec(S)), "p": p, "f": ca.sum1(d), "g": ca.vertcat(*cons)}
+    opts: dict[str, Any] = {"ipopt": dict(ipopt), "print_time": False, "show_eval_warnings": False}
+    return ca.nlpsol("sto_ms", "ipopt", nlp, opts)
+
+
+def solve_in_box_ms(
+    problem: Problem,
+    controls: Floats,
+    centre: np.ndarray,
+    states: np.ndarray | None,
+    layout: Layout,
+    stages: int,
+    trust: float | None,
+    tol: float,
+    max_iter: int,
+) -> tuple[np.ndarray, np.ndarray, str, int, bool, float, np.ndarray]:
+    """IPOPT on the multiple-shooting problem from ``centre`` (durations) and ``states``.
+
+    Returns ``d, nu, status, iterations, on_box, max |constraint|, node states``, as
+    :func:`~acrobot_ocp.optimal.switching.solve_switching_times`' single-shooting round does,
+    plus the node states of the solution. ``trust`` bounds the durations as there (``None``:
+    only ``d >= 0``); the momenta are bounded by three times the largest of the start, which
+    keeps IPOPT's trial points where the fixed-step flow is accurate.
+    """
+    nx = int(problem.model.nx)
+    m = len(layout.segments)
+    _, ng = terminal_constraint(problem.model, problem.eps)
+    S0 = node_states(problem, controls, centre, layout, stages) if states is None else states
+    p_bound = 3.0 * max(float(np.max(np.abs(S0[:, 2:]), initial=0.0)), 1.0)
+    node_ub = np.tile(np.r_[np.full(2, np.inf), np.full(nx - 2, p_bound)], layout.n_nodes)
+    lb = np.zeros(m)
+    ub = np.full(m, np.inf)
+    radius = np.zeros(m)
+    if trust is not None:
+        radius = trust * (centre + 0.2 * centre.sum() / centre.size)
+        lb, ub = np.maximum(centre - radius, 0.0), centre + radius
+    solver = _ms_solver(problem.model, float(problem.eps), layout, stages, _ms_ipopt(tol, max_iter))
+    sol = solver(
+        x0=np.concatenate([centre, S0.reshape(-1)]),
+        p=np.concatenate([problem.z0, controls]),
+        lbx=np.concatenate([lb, -node_ub]),
+        ubx=np.concatenate([ub, node_ub]),
+        lbg=0.0,
+        ubg=0.0,
+    )
+    check_interrupted()  # CasADi turns Ctrl-C into a failed solve; it must not end a round
+    stats = solver.stats()
+    x = np.array(sol["x"]).reshape(-1)
+    d = x[:m]
+    on_box = False
+    if trust is not None:
+        slack = 1e-6 * np.maximum(radius, 1e-9)
+        on_box = bool(((d >= ub - slack) | ((lb > 0.0) & (d <= lb + slack))).any())
+    return (
+        d,
+        np.array(sol["lam_g"]).reshape(-1)[-ng:],
+        str(stats.get("return_status", "unknown")),
+        int(stats.get("iter_count", 0)),
+        on_box,
+        float(np.max(np.abs(np.array(sol["g"])))),
+        x[m:].reshape(-1, nx),
+    )
