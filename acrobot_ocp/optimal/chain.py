@@ -28,6 +28,7 @@ from ..pmp import PMPReport, verify
 from ..problem import Problem
 from .flow import H_COARSE, H_FINE, STAGES, sto_hessian
 from .indirect import costate_from_multiplier, shoot_indirect
+from .multiple_shooting import MS_HORIZON
 from .result import (
     IndirectSolution,
     OptimalResult,
@@ -180,13 +181,22 @@ def refine(
     return _result(problem, answer, polished, starts, local, pmp, tf_doubling, clock, notes)
 
 
+def _ms_horizon(starts: Starts) -> float:
+    """The horizon above which a switching-time solve shoots multiply: ``0`` (always) for a
+    long swing-up, one whose feedback and direct final times both exceed ``MS_HORIZON``,
+    else ``inf`` (never). Deciding per problem, not per start, keeps every start of one
+    problem on the same method."""
+    known = [t for t in (starts.tf_feedback, starts.tf_direct) if math.isfinite(t)]
+    return 0.0 if known and min(known) > MS_HORIZON else math.inf
+
+
 def _search_settings(settings: RefineOptions, starts: Starts) -> SearchSettings:
     rounds = settings.max_rounds
     return SearchSettings(
         seed=settings.seed, n_starts=settings.n_starts, max_arcs=settings.max_arcs,
         max_rounds=(0 if starts.from_field else 3) if rounds is None else rounds,
         explore_margin=settings.explore_margin, neighbours=settings.neighbours,
-        h_max=settings.h_max, h_search=settings.h_search,
+        h_max=settings.h_max, h_search=settings.h_search, ms_horizon=_ms_horizon(starts),
     )  # fmt: skip
 
 
@@ -225,6 +235,7 @@ def _polish_best(
             out.sto = sto = solve_switching_times(
                 problem, best["arc_controls"], best["durations"], h_max=settings.h_max,
                 h_search=settings.h_search, tol=settings.tol, nu=best["nu"],
+                ms_horizon=_ms_horizon(starts),
             )  # fmt: skip
         if not sto.success:
             notes.append(f"accurate switching-time solve failed: {sto.message}")
@@ -246,7 +257,7 @@ def _polish_best(
             break
         with clock("search"):
             before = len(archive.optima)
-            task = StartSolver(problem, settings.h_max, settings.h_search)
+            task = StartSolver(problem, settings.h_max, settings.h_search, _ms_horizon(starts))
             with Serial().pool(task, 1) as run:
                 archive.solve([("repair", *fix)], run)
         notes.append("lam4 had the wrong sign inside an arc: an opposite arc was inserted")

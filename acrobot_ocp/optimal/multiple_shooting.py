@@ -32,6 +32,7 @@ from .flow import Floats, arc_flow, steps_for
 
 __all__ = [
     "MS_HORIZON",
+    "MS_MAX_ITER",
     "SEGMENT",
     "Layout",
     "layout_for",
@@ -46,6 +47,11 @@ MS_HORIZON = 6.0
 
 #: The longest shooting segment, s.
 SEGMENT = 0.5
+
+#: IPOPT's iteration limit per multiple-shooting solve. A start in a basin converges in tens
+#: of iterations; one that wanders rarely ends at a solution, and its iterations (each with an
+#: exact Hessian over every segment) are most of a long search's cost.
+MS_MAX_ITER = 80
 
 
 @dataclass(frozen=True)
@@ -188,7 +194,8 @@ def solve_in_box_ms(
     if trust is not None:
         radius = trust * (centre + 0.2 * centre.sum() / centre.size)
         lb, ub = np.maximum(centre - radius, 0.0), centre + radius
-    solver = _ms_solver(problem.model, float(problem.eps), layout, stages, _ms_ipopt(tol, max_iter))
+    ipopt = _ms_ipopt(tol, min(max_iter, MS_MAX_ITER))
+    solver = _ms_solver(problem.model, float(problem.eps), layout, stages, ipopt)
     sol = solver(
         x0=np.concatenate([centre, S0.reshape(-1)]),
         p=np.concatenate([problem.z0, controls]),

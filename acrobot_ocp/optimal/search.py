@@ -12,6 +12,7 @@ they are recorded in the batch's order, so the archive is the same however they 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -51,6 +52,7 @@ class SearchSettings:
     neighbours: bool = True
     h_max: float = H_FINE
     h_search: float = H_COARSE
+    ms_horizon: float = math.inf
 
     def width(self, n_starts: int) -> int:
         """The largest batch of a search from ``n_starts`` starts: the starts, or a round's
@@ -66,12 +68,13 @@ class StartSolver:
     problem: Problem
     h_max: float
     h_search: float
+    ms_horizon: float = math.inf  # see solve_switching_times
 
     def __call__(self, job: tuple[list[float], list[float]]) -> SwitchingTimeSolution:
         controls, durations = job
         return solve_switching_times(
             self.problem, controls, durations, h_max=self.h_max, h_search=self.h_search,
-            polish=False,
+            polish=False, ms_horizon=self.ms_horizon,
         )  # fmt: skip
 
 
@@ -188,7 +191,7 @@ def explore(
     archive = Archive(max_arcs=settings.max_arcs)
     rng = np.random.default_rng(settings.seed)
     seeds = list(starts)
-    task = StartSolver(problem, settings.h_max, settings.h_search)
+    task = StartSolver(problem, settings.h_max, settings.h_search, settings.ms_horizon)
     with executor.pool(task, settings.width(len(starts))) as run:
         archive.solve(starts, run)
         for _round in range(settings.max_rounds):
