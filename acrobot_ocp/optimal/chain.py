@@ -235,7 +235,7 @@ def _polish_best(
             out.sto = sto = solve_switching_times(
                 problem, best["arc_controls"], best["durations"], h_max=settings.h_max,
                 h_search=settings.h_search, tol=settings.tol, nu=best["nu"],
-                ms_horizon=_ms_horizon(starts),
+                ms_horizon=_ms_horizon(starts), anchors=archive.nodes_of(best),
             )  # fmt: skip
         if not sto.success:
             notes.append(f"accurate switching-time solve failed: {sto.message}")

@@ -61,6 +61,10 @@ class SwitchingTimeSolution:
         Number of arcs removed (collapsed or merged) on the way.
     hessian : numpy.ndarray, shape (m, m)
         Hessian of the Lagrangian in the durations (from the last Newton polish).
+    nodes : (numpy.ndarray, numpy.ndarray) or None
+        Times ``(k,)`` and states ``(k, nx)`` at the segment starts of a multiple-shooting
+        solve (:mod:`~acrobot_ocp.optimal.multiple_shooting`), the anchors of the starts
+        that move from this solution; not written by :meth:`to_dict`.
     status, success, message
         Outcome (``"converged"``, IPOPT's status when not polished, ``"polish_<why>"`` when
         the accurate Newton polish failed -- then ``success`` is false and the durations are
@@ -83,9 +87,10 @@ class SwitchingTimeSolution:
     success: bool
     message: str
     hessian: np.ndarray | None = field(default=None, repr=False)
+    nodes: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
 
     def to_dict(self) -> dict[str, Any]:
-        return to_plain({k: getattr(self, k) for k in self.__dataclass_fields__})
+        return to_plain({k: getattr(self, k) for k in self.__dataclass_fields__ if k != "nodes"})
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,7 @@ from .result import OptimalTrajectory, SwitchingTimeSolution, signature
 from .switching import solve_switching_times
 
 __all__ = [
+    "Anchors",
     "Archive",
     "SearchSettings",
     "Start",
@@ -36,8 +37,16 @@ __all__ = [
     "repair",
 ]
 
-#: A start of the search: ``(label, arc controls, arc durations)``.
-Start = tuple[str, list[float], list[float]]
+#: Times ``(k,)`` and states ``(k, nx)`` known near a start's trajectory (see
+#: :func:`~acrobot_ocp.optimal.switching.solve_switching_times`).
+Anchors = tuple[np.ndarray, np.ndarray]
+
+#: A start of the search: ``(label, arc controls, arc durations)``, optionally with anchors.
+Start = tuple[str, list[float], list[float]] | tuple[str, list[float], list[float], Anchors | None]
+
+
+def _anchors(start: Start) -> Anchors | None:
+    return start[3] if len(start) > 3 else None
 
 
 @dataclass(frozen=True)
@@ -70,11 +79,11 @@ class StartSolver:
     h_search: float
     ms_horizon: float = math.inf  # see solve_switching_times
 
-    def __call__(self, job: tuple[list[float], list[float]]) -> SwitchingTimeSolution:
-        controls, durations = job
+    def __call__(self, job: tuple[Any, ...]) -> SwitchingTimeSolution:
+        controls, durations, *rest = job  # (controls, durations[, anchors])
         return solve_switching_times(
             self.problem, controls, durations, h_max=self.h_max, h_search=self.h_search,
-            polish=False, ms_horizon=self.ms_horizon,
+            polish=False, ms_horizon=self.ms_horizon, anchors=rest[0] if rest else None,
         )  # fmt: skip
 
 
@@ -91,17 +100,23 @@ class Archive:
     optima: dict[tuple[str, int], dict[str, Any]] = field(default_factory=dict)
     tried: set[tuple[str, tuple[float, ...]]] = field(default_factory=set)
     explored: set[tuple[str, int]] = field(default_factory=set)
+    nodes: dict[tuple[str, int], Anchors] = field(default_factory=dict)
+
+    def nodes_of(self, entry: dict[str, Any]) -> Anchors | None:
+        """The node states of a multiple-shooting optimum (the anchors of its moves)."""
+        return self.nodes.get((entry["signature"], round(entry["tf"] * 1e6)))
 
     def untried(self, candidates: Sequence[Start]) -> list[Start]:
         """The candidates not tried yet (and worth trying), now marked as tried."""
         jobs = []
-        for label, controls, durations in candidates:
+        for start in candidates:
+            _, controls, durations = start[:3]
             if not controls or len(controls) > self.max_arcs or sum(durations) <= 0.0:
                 continue
             key = (signature(controls), tuple(np.round(durations, 3)))
             if key not in self.tried:
                 self.tried.add(key)
-                jobs.append((label, controls, durations))
+                jobs.append(start)
         return jobs
 
     def record(self, labels: Sequence[str], solutions: Sequence[SwitchingTimeSolution]) -> None:
@@ -123,15 +138,17 @@ class Archive:
                 },
             )
             entry["sources"].append(label)
+            if sol.nodes is not None:
+                self.nodes.setdefault(okey, sol.nodes)
 
     def solve(
         self,
         candidates: Sequence[Start],
-        run: Callable[[list[tuple[list[float], list[float]]]], list[SwitchingTimeSolution]],
+        run: Callable[[list[tuple[Any, ...]]], list[SwitchingTimeSolution]],
     ) -> None:
         """Solve the untried ones of ``candidates`` with ``run`` and record their optima."""
         jobs = self.untried(candidates)
-        solutions = run([(j[1], j[2]) for j in jobs])
+        solutions = run([(j[1], j[2], _anchors(j)) for j in jobs])
         check_interrupted()  # forked workers' solves may have swallowed it
         self.record([j[0] for j in jobs], solutions)
 
@@ -198,15 +215,17 @@ def explore(
             if archive.best() is None:
                 if not seeds:
                     break
-                label, base_u, base_d = seeds.pop(0)
-                name = f"the {label} start"
+                seed = seeds.pop(0)
+                label, base_u, base_d = seed[:3]
+                name, anchors = f"the {label} start", _anchors(seed)
             else:
                 base = archive.next_to_explore(settings.explore_margin)
                 if base is None:
                     break
                 base_u, base_d = base["arc_controls"], base["durations"]
                 name = f"{base['signature']} ({base['tf']:.4f} s)"
-            archive.solve(_moves(name, base_u, base_d, settings, rng), run)
+                anchors = archive.nodes_of(base)
+            archive.solve(_moves(name, base_u, base_d, settings, rng, anchors), run)
     notes = []
     if run.lost is not None:
         notes.append(f"search workers lost ({run.lost}); the search went on in this process")
@@ -219,13 +238,15 @@ def _moves(
     durations: list[float],
     settings: SearchSettings,
     rng: np.random.Generator,
+    anchors: Anchors | None = None,
 ) -> list[Start]:
-    """The neighbours of a structure and ``n_starts`` perturbations of its durations."""
+    """The neighbours of a structure and ``n_starts`` perturbations of its durations, each
+    with the structure's anchors (its trajectory stays near theirs)."""
     moves = neighbours(controls, durations) if settings.neighbours else []
-    batch = [(f"{lab} of {name}", u, d) for lab, u, d in moves]
+    batch: list[Start] = [(f"{lab} of {name}", u, d, anchors) for lab, u, d in moves]
     for j in range(settings.n_starts):
         pert = np.asarray(durations) * (1.0 + 0.2 * rng.standard_normal(len(durations)))
-        batch.append((f"perturbed #{j} of {name}", controls, list(np.abs(pert))))
+        batch.append((f"perturbed #{j} of {name}", controls, list(np.abs(pert)), anchors))
     return batch
 
 

@@ -13,6 +13,8 @@ import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from ..extremals import sample_field
 from ..ocp import solve_min_time
 from ..parallel import Executor
@@ -103,6 +105,16 @@ def collect_starts(
     return out
 
 
+def _samples(result: Any, t: str, z: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """A result's time samples and states (the anchors of its start), if it has them."""
+    times, states = getattr(result, t, None), getattr(result, z, None)
+    if times is None or states is None:
+        return None
+    times, states = np.asarray(times, dtype=float), np.asarray(states, dtype=float)
+    ok = states.ndim == 2 and times.shape == (states.shape[0],) and np.all(np.isfinite(states))
+    return (times, states) if ok else None
+
+
 def _feedback_start(problem: Problem, feedback: Any, out: Starts) -> None:
     try:
         out.feedback = fb = structure_from_trajectory(feedback, problem)
@@ -111,7 +123,8 @@ def _feedback_start(problem: Problem, feedback: Any, out: Starts) -> None:
         tf_given = float(getattr(feedback, "tf", fb.tf))
         out.tf_feedback = tf_given if math.isfinite(tf_given) else math.nan
         if fb.n_arcs and fb.tf > 0.0:
-            out.starts.append(("feedback", list(fb.arc_controls), list(fb.durations)))
+            anchors = _samples(feedback, "t", "z")
+            out.starts.append(("feedback", list(fb.arc_controls), list(fb.durations), anchors))
     except ValueError as exc:
         out.notes.append(f"feedback arcs unusable: {exc}")
 
@@ -128,7 +141,8 @@ def _direct_starts(problem: Problem, directs: list[Any], out: Starts) -> None:
             out.tf_direct = float(res.tf) if getattr(res, "success", True) else math.nan
         if st.status in ("singular_candidate", "chattering"):
             out.notes.append(f"direct N={len(res.u)}: {st.status}")
-        out.starts.append((f"direct N={len(res.u)}", list(st.arc_controls), list(st.durations)))
+        label, anchors = f"direct N={len(res.u)}", _samples(res, "t_nodes", "z_nodes")
+        out.starts.append((label, list(st.arc_controls), list(st.durations), anchors))
 
 
 def _field_starts(

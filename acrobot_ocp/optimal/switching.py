@@ -261,6 +261,7 @@ def solve_switching_times(
     max_failures: int = 3,
     nu: Floats | None = None,
     ms_horizon: float = MS_HORIZON,
+    anchors: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> SwitchingTimeSolution:
     """Optimise the arc durations of a bang-bang structure for minimum time.
 
@@ -312,6 +313,11 @@ def solve_switching_times(
         (:mod:`~acrobot_ocp.optimal.multiple_shooting`): the state at every segment start is a
         variable too, which keeps IPOPT's linearisations valid where the final state depends
         exponentially on the first switches. ``inf``: single shooting always.
+    anchors : (times, states), optional
+        States known near the start's trajectory (the feedback law's or a direct solution's
+        samples, an earlier solution's nodes): the first multiple-shooting guess restarts the
+        flow from them (:func:`~acrobot_ocp.optimal.multiple_shooting.node_states`), so that
+        it stays near that trajectory instead of diverging from it.
 
     Returns
     -------
@@ -328,6 +334,7 @@ def solve_switching_times(
     controls, ds, warm_nu = _checked_start(problem, arc_controls, durations, nu, max_failures)
     _, ng = terminal_constraint(problem.model, problem.eps)
     s = _Rounds(controls, ds, steps_for(ds, h_search), np.asarray(ds), warm_nu, "warm_start")
+    s.anchors = anchors
     if warm_nu is None:
         s.controls, s.ds, s.removed = clean_structure(controls, ds, 0.0)
         s.status, s.nu = "not_solved", np.zeros(ng)
@@ -370,6 +377,15 @@ class _Rounds:
     layout: Layout | None = None
     states: np.ndarray | None = None
     ms_violation: float | None = None  # max |constraint| of a last round by multiple shooting
+    anchors: tuple[np.ndarray, np.ndarray] | None = None  # states known near the start
+
+    def nodes(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The last multiple-shooting solve's node times and states, else the anchors."""
+        if self.layout is None or self.states is None:
+            return self.anchors
+        if len(self.layout.segments) != len(self.controls):
+            return self.anchors  # the structure changed after the solve
+        return node_times(self.d_sol, self.layout), self.states
 
 
 def _checked_start(
@@ -500,7 +516,7 @@ def _ms_round(
     states restart from the last solution's nodes."""
     centre = np.asarray(s.ds, dtype=float)
     if s.layout is None or changed or len(s.layout.segments) != len(s.controls):
-        anchors = None
+        anchors = s.anchors
         if s.layout is not None and s.states is not None:
             anchors = (node_times(s.d_sol, s.layout), s.states)
         s.layout = layout_for(centre, h_search)
@@ -545,9 +561,7 @@ def _polish(
         # Long horizon: IPOPT on the accurate grid by multiple shooting, from the search's
         # nodes (no trust box: the search's solution is already in the basin).
         layout = layout_for(s.d_sol, h_max)
-        anchors = None if s.layout is None or s.states is None else (
-            node_times(s.d_sol, s.layout), s.states)  # fmt: skip
-        states = node_states(problem, s.controls, s.d_sol, layout, stages, anchors)
+        states = node_states(problem, s.controls, s.d_sol, layout, stages, s.nodes())
         d_re, nu_re, re_status, it, *_ = solve_in_box_ms(
             problem, s.controls, s.d_sol, states, layout, stages, None, 0.01 * search_tol,
             max_iter,
@@ -621,4 +635,5 @@ def _solution(
         success=success,
         message=msg,
         hessian=hess,
+        nodes=s.nodes(),
     )
