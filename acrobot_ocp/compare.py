@@ -20,6 +20,7 @@ import numpy as np
 from tabulate import tabulate
 
 from .interrupts import check_interrupted
+from .io import to_plain
 from .ocp import OCPResult, solve_min_time
 from .optimal import OptimalResult, refine
 from .pmp import PMPReport, verify
@@ -32,6 +33,7 @@ __all__ = [
     "CaseComparison",
     "Comparison",
     "compare_case",
+    "gap_census",
     "pmp_dict",
     "run",
 ]
@@ -56,6 +58,7 @@ SUMMARY_COLUMNS: tuple[str, ...] = (
     "pmp_feedback_residual",
     "pmp_optimal_residual",
     "second_order",
+    "optimal_status",
     "status",
     "message",
 )
@@ -67,6 +70,47 @@ def _fmt_times(times: Sequence[float] | np.ndarray, digits: int = 4) -> str:
 
 def _fmt_float(x: float, spec: str) -> str:
     return format(x, spec) if math.isfinite(x) else "-"
+
+
+def _fmt_gap(gap: float, status: str) -> str:
+    if math.isfinite(gap):
+        return f"{gap:.3f}"
+    return "-" if status == "optimal" else f"- ({status})"
+
+
+def gap_census(statuses: Sequence[str | None], gaps: Sequence[float], unit: str = "points") -> str:
+    """How many of the points have a gap, the others counted apart by optimal status.
+
+    Parameters
+    ----------
+    statuses : sequence of str or None
+        The optimal status of each point (``None``: no result, e.g. an error row).
+    gaps : sequence of float
+        Their ``gap_percent`` (NaN where there is none).
+    unit : str
+        What the points are, for the text.
+
+    Returns
+    -------
+    str
+        ``"gap: 14 of 16 points; 2 without a gap (fallback_direct 1, failed 1)"``; an
+        ``"optimal"`` point without a gap (the feedback law found no time) is counted as
+        ``"optimal, no feedback time"``.
+    """
+    tally: dict[str, int] = {}
+    have = 0
+    for status, gap in zip(statuses, gaps, strict=True):
+        if isinstance(gap, (int, float)) and math.isfinite(gap):
+            have += 1
+            continue
+        key = "no result" if status in (None, "") else str(status)
+        key = "optimal, no feedback time" if key == "optimal" else key
+        tally[key] = tally.get(key, 0) + 1
+    text = f"gap: {have} of {len(gaps)} {unit}"
+    if tally:
+        counts = ", ".join(f"{k} {n}" for k, n in sorted(tally.items()))
+        text += f"; {len(gaps) - have} without a gap ({counts})"
+    return text
 
 
 def _fmt_z0(z0: np.ndarray) -> str:
@@ -115,9 +159,19 @@ class CaseComparison:
         return self.status == "ok"
 
     @property
+    def optimal_status(self) -> str:
+        """The optimal result's status (see :class:`~acrobot_ocp.optimal.OptimalResult`),
+        ``"not_run"`` when the stage produced none."""
+        return str(self.optimal.status) if self.optimal is not None else "not_run"
+
+    @property
     def gap_percent(self) -> float:
-        """``100 (tf_feedback - tf_optimal) / tf_optimal`` (NaN when either is missing)."""
+        """``100 (tf_feedback - tf_optimal) / tf_optimal``, NaN when either is missing or the
+        optimal status is not ``"optimal"`` (a verified strict local minimum): where the
+        optimum was not found there is no gap to report."""
         tf_fb, tf_opt = _tf(self.feedback), _tf(self.optimal)
+        if self.optimal_status != "optimal":
+            return math.nan
         if not (math.isfinite(tf_fb) and math.isfinite(tf_opt)) or tf_opt == 0.0:
             return math.nan
         return 100.0 * (tf_fb - tf_opt) / tf_opt
@@ -150,13 +204,15 @@ class CaseComparison:
             if opt_pmp is not None
             else math.nan,
             "second_order": str(so.get("verdict", "n/a")),
+            "optimal_status": self.optimal_status,
             "status": self.status,
             "message": self.message,
         }
 
     def to_dict(self) -> dict[str, Any]:
         """The design's JSON schema: problem, feedback, direct, optimal, gap_percent; a stage
-        without a result is ``null``."""
+        without a result is ``null``, and so is a number that is not one (``gap_percent``
+        without an optimum: strict JSON has no NaN)."""
         fb = self.feedback
         feedback = None
         if fb is not None:
@@ -166,16 +222,18 @@ class CaseComparison:
                 "reason": fb.reason,
                 "pmp": pmp_dict(self.feedback_pmp),
             }
-        return {
-            "problem": self.problem.to_dict(),
-            "feedback": feedback,
-            "direct": self.direct.to_dict() if self.direct is not None else None,
-            "optimal": self.optimal.to_dict() if self.optimal is not None else None,
-            "gap_percent": float(self.gap_percent),
-            "stage_times": dict(self.stage_times),
-            "status": self.status,
-            "message": self.message,
-        }
+        return to_plain(
+            {
+                "problem": self.problem.to_dict(),
+                "feedback": feedback,
+                "direct": self.direct.to_dict() if self.direct is not None else None,
+                "optimal": self.optimal.to_dict() if self.optimal is not None else None,
+                "gap_percent": float(self.gap_percent),
+                "stage_times": dict(self.stage_times),
+                "status": self.status,
+                "message": self.message,
+            }
+        )
 
     def plot(self, fig: Any = None) -> Any:
         """Feedback vs direct vs optimal: states, controls and switching functions."""
@@ -225,7 +283,7 @@ class Comparison:
                     _fmt_float(s["tf_direct"], ".6f"),
                     _fmt_float(s["tf_optimal"], ".10f"),
                     _fmt_times(c.optimal.switch_times) if c.optimal is not None else "-",
-                    _fmt_float(s["gap_percent"], ".3f"),
+                    _fmt_gap(s["gap_percent"], s["optimal_status"]),
                     f"{verdict} ({s['pmp_feedback_residual']:.2g})"
                     if c.feedback_pmp is not None
                     else "-",
@@ -251,6 +309,12 @@ class Comparison:
     def table(self, tablefmt: str = "github") -> str:
         """One row per case (Markdown by default)."""
         return tabulate(self.rows(), headers=self.HEADERS, tablefmt=tablefmt, disable_numparse=True)
+
+    def gap_summary(self) -> str:
+        """How many cases have a gap, and why the others have none (see :func:`gap_census`)."""
+        return gap_census(
+            [c.optimal_status for c in self.cases], [c.gap_percent for c in self.cases], "cases"
+        )
 
     def to_dict(self) -> dict[str, Any]:
         return {"cases": [c.to_dict() for c in self.cases], "success": self.success}

@@ -75,12 +75,14 @@ def run_compare(args: argparse.Namespace, session: Session) -> int:
     session.top["success"] = comparison.success
     session.write()
     print(comparison.table())
+    print(comparison.gap_summary())
     for case in cases:
         if not case.success:
             print(f"{case.problem.name}: {case.message}")
     print(
-        "gap % = 100 (tf_feedback - tf_optimal) / tf_optimal; feedback PMP: does the energy "
-        "law satisfy Pontryagin's conditions (largest normalised violation)."
+        "gap % = 100 (tf_feedback - tf_optimal) / tf_optimal, only where the optimum was "
+        "found (optimal status 'optimal'; '- (status)' otherwise); feedback PMP: does the "
+        "energy law satisfy Pontryagin's conditions (largest normalised violation)."
     )
     if args.json:
         print(f"json: {args.json}")

@@ -201,8 +201,12 @@ class OptimalResult:
         Hessian and ``doubling`` is its child's time, beside ``pmp``.
     status : str
         ``"optimal"`` (every check passed), ``"extremal"`` (PMP holds, second order not a
-        strict minimum), ``"unverified"`` (a check failed), ``"fallback_feedback"`` (no
-        refinement better than the feedback law) or ``"failed"``.
+        strict minimum), ``"unverified"`` (a check failed), or, when the refinement gave no
+        successful answer faster than the feedback law, the fastest feasible trajectory the
+        run held: ``"fallback_direct"`` (the direct solution's control re-integrated
+        accurately, ``tf`` its verified first arrival on the target, no costate) or
+        ``"fallback_feedback"`` (the feedback law's arcs); ``"failed"`` when there is none.
+        ``message`` names what failed.
     success : bool
     message : str
     sto : SwitchingTimeSolution or None
@@ -253,7 +257,11 @@ class OptimalResult:
 
     @property
     def gap_percent(self) -> float:
-        """``100 (tf_feedback - tf) / tf``."""
+        """``100 (tf_feedback - tf) / tf`` when :attr:`status` is ``"optimal"`` (a verified
+        strict local minimum), else NaN: a fallback or an unverified answer bounds the optimum
+        from above only, so a gap from it would be no finding (``null`` in the JSON)."""
+        if self.status != "optimal" or not self.tf > 0.0:
+            return math.nan
         return 100.0 * (self.tf_feedback - self.tf) / self.tf
 
     def to_dict(self, *, samples: bool = False) -> dict[str, Any]:

@@ -34,7 +34,8 @@ def _comparison_states(axes: list, case: Any) -> None:
             if direct is not None:
                 ax.plot(direct.t_nodes, direct.z_nodes[:, i], "C2" + style, lw=0.9,
                         label=f"direct ${name}_{k}$")  # fmt: skip
-            ax.plot(opt.t, opt.z[:, i], "C3" + style, label=f"optimal ${name}_{k}$")
+            if opt is not None:
+                ax.plot(opt.t, opt.z[:, i], "C3" + style, label=f"optimal ${name}_{k}$")
     axes[0].set(ylabel="angle (rad)", title="joint angles")
     axes[1].set(ylabel="momentum (kg m$^2$/s)", title="momenta")
 
@@ -45,7 +46,9 @@ def plot_comparison(case: Any, fig: Figure | None = None) -> Figure:
     ``case`` is a ``CaseComparison``. Panels: joint angles, momenta, torques (the direct
     control piecewise constant on its grid), and the switching functions: the energy law's
     ``s = Ehat chi`` with the costate ``s_a = lam4`` integrated along it, and the optimal
-    ``s_a``, each normalised by its maximum, with the switching times marked.
+    ``s_a``, each normalised by its maximum, with the switching times marked. A fallback
+    result (no dense trajectory, no costate) is drawn as its control only, and the torque
+    panel says why there is no gap.
     """
     fig, axes = _figure(fig, 2, 2, figsize=(11.0, 7.5))
     fb, direct, opt = case.feedback, case.direct, case.optimal.trajectory
@@ -55,15 +58,24 @@ def plot_comparison(case: Any, fig: Figure | None = None) -> Figure:
     if direct is not None:
         ax.stairs(direct.u, direct.t_nodes, baseline=None, color="C2", lw=0.9,
                   label=f"direct, tf = {direct.tf:.4f} s")  # fmt: skip
-    ax.plot(opt.t, opt.u, "C3", label=f"optimal, tf = {case.optimal.tf:.4f} s")
-    ax.set(ylabel="u (N m)", title=f"torque (gap {case.gap_percent:.2f} %)")
+    result = case.optimal
+    label = f"{result.status}, tf = {result.tf:.4f} s"
+    if opt is not None:
+        ax.plot(opt.t, opt.u, "C3", label=label)
+    elif result.arc_controls:
+        edges = np.concatenate([[0.0], result.switch_times, [result.tf]])
+        ax.stairs(result.arc_controls, edges, baseline=None, color="C3", label=label)
+    gap = case.gap_percent
+    why = f"gap {gap:.2f} %" if np.isfinite(gap) else f"no gap: optimal status {result.status}"
+    ax.set(ylabel="u (N m)", title=f"torque ({why})")
     ax = axes[3]
     pmp = case.feedback_pmp
     if pmp is not None and pmp.t.size:
         if pmp.s.size:
             ax.plot(pmp.t, _normalised(pmp.s), "C0", label=r"feedback $s = \hat E \chi$")
         ax.plot(pmp.t, _normalised(pmp.s_a), "C0--", label=r"feedback $s_a = \lambda_4$")
-    ax.plot(opt.t, _normalised(opt.s_a), "C3", label=r"optimal $s_a = \lambda_4$")
+    if opt is not None:
+        ax.plot(opt.t, _normalised(opt.s_a), "C3", label=r"optimal $s_a = \lambda_4$")
     _switch_lines(ax, fb.switch_times, "feedback switches", color="C0", lw=0.6, alpha=0.5)
     _switch_lines(ax, case.optimal.switch_times, "optimal switches", color="C3", lw=0.6, ls=":")
     ax.axhline(0.0, color="k", lw=0.5)

@@ -73,6 +73,40 @@ def _sweep_float(cols: dict[str, np.ndarray], name: str) -> np.ndarray:
     return out
 
 
+def _sweep_values(cols: dict[str, np.ndarray], value: str) -> np.ndarray:
+    """The column to draw, NaN where a point has no value: for the gap also where the
+    optimal status is not ``"optimal"`` (a table written before gaps were withheld)."""
+    vs = _sweep_float(cols, value)
+    if value == "gap_percent" and "optimal_status" in cols:
+        vs[np.asarray(cols["optimal_status"], dtype=object) != "optimal"] = np.nan
+    return vs
+
+
+def _missing_text(value: str) -> str:
+    """What a grey mark means."""
+    return "no verified optimum" if value == "gap_percent" else "no value"
+
+
+#: Style of the points (or cells) without a value: grey, hatched.
+_MISSING = {"facecolor": "0.85", "edgecolor": "0.45", "hatch": "///", "linewidth": 0.0}
+
+
+def _grey_cells(ax: Any, ux: np.ndarray, uy: np.ndarray, empty: np.ndarray) -> int:
+    """Hatched grey rectangles on the grid cells that hold points but no value."""
+    from matplotlib.patches import Rectangle
+
+    ex, ey = _edges(ux), _edges(uy)
+    for i, j in zip(*np.nonzero(empty), strict=True):
+        ax.add_patch(Rectangle((ex[j], ey[i]), ex[j + 1] - ex[j], ey[i + 1] - ey[i], **_MISSING))
+    return int(empty.sum())
+
+
+def _edges(u: np.ndarray) -> np.ndarray:
+    """Cell edges of grid values (cells centred on them)."""
+    mid = (u[1:] + u[:-1]) / 2
+    return np.concatenate([[2 * u[0] - mid[0]], mid, [2 * u[-1] - mid[-1]]])
+
+
 def plot_gap_heatmap(
     data: Any,
     *,
@@ -102,10 +136,12 @@ def plot_gap_heatmap(
     A full grid is drawn cell by cell (``pcolormesh``, cells centred on the grid values);
     points that share ``(x, y)`` (other quantities also swept) are averaged, ignoring NaN
     (failed points), and the title says so. Scattered points (a random sample) are drawn as
-    coloured markers.
+    coloured markers. Points without a value -- for the gap, every point whose optimal status
+    is not ``"optimal"`` -- are never coloured: grey hatched cells, or grey crosses, with a
+    legend entry and the colorbar label saying so.
     """
     cols = _sweep_columns(data)
-    xs, ys, vs = _sweep_float(cols, x), _sweep_float(cols, y), _sweep_float(cols, value)
+    xs, ys, vs = _sweep_float(cols, x), _sweep_float(cols, y), _sweep_values(cols, value)
     if ax is not None:
         fig = ax.figure
     else:
@@ -125,22 +161,43 @@ def plot_gap_heatmap(
             grid = grid / np.where(counts > 0, counts, np.nan)
         if counts.max(initial=0) > 1:
             title += f" (mean of {int(counts.max())} points per cell)"
-
-        def edges(u: np.ndarray) -> np.ndarray:
-            mid = (u[1:] + u[:-1]) / 2
-            return np.concatenate([[2 * u[0] - mid[0]], mid, [2 * u[-1] - mid[-1]]])
-
-        mesh = ax.pcolormesh(edges(ux), edges(uy), np.ma.masked_invalid(grid), cmap=cmap)
+        mesh = ax.pcolormesh(_edges(ux), _edges(uy), np.ma.masked_invalid(grid), cmap=cmap)
+        held = np.zeros_like(grid, dtype=bool)
+        held[np.searchsorted(uy, ys), np.searchsorted(ux, xs)] = True
+        n_grey = _grey_cells(ax, ux, uy, held & (counts == 0))
+        grey = (f"{n_grey} cell(s)", _MISSING) if n_grey else None
     else:
-        mesh = ax.scatter(xs, ys, c=vs, cmap=cmap, s=36, edgecolors="k", linewidths=0.3)
+        ok = np.isfinite(vs)
+        mesh = ax.scatter(xs[ok], ys[ok], c=vs[ok], cmap=cmap, s=36, edgecolors="k",
+                          linewidths=0.3)  # fmt: skip
+        if not ok.all():
+            mesh.set_clim(*(np.nanmin(vs), np.nanmax(vs)) if ok.any() else (0.0, 1.0))
+            ax.scatter(xs[~ok], ys[~ok], marker="x", s=30, color="0.45", linewidths=1.0,
+                       label=f"{_missing_text(value)} ({int((~ok).sum())} points)")  # fmt: skip
+        grey = None
     bad = int(np.sum(~np.isfinite(vs)))
+    label = _sweep_label(value)
     if bad:
         title += f"; {bad} point(s) without a value"
-    fig.colorbar(mesh, ax=ax, label=_sweep_label(value))
+        label += f"; grey: {_missing_text(value)}"
+        _missing_legend(ax, value, grey)
+    fig.colorbar(mesh, ax=ax, label=label)
     ax.set_xlabel(_sweep_label(x))
     ax.set_ylabel(_sweep_label(y))
     ax.set_title(title, fontsize="medium")
     return fig
+
+
+def _missing_legend(ax: Any, value: str, patch: tuple[str, dict[str, Any]] | None) -> None:
+    """The legend of the grey marks (a patch for grey cells, the crosses' own entry else)."""
+    handles, labels = ax.get_legend_handles_labels()
+    if patch is not None:
+        from matplotlib.patches import Patch
+
+        handles.append(Patch(**patch[1]))
+        labels.append(f"{_missing_text(value)} ({patch[0]})")
+    if handles:
+        ax.legend(handles, labels, loc="best", fontsize="small")
 
 
 def plot_gap_vs_beta(
@@ -153,10 +210,12 @@ def plot_gap_vs_beta(
     """A sweep column (the optimality gap by default) against the torque bound ``beta``.
 
     Every point is a marker; when several points share a ``beta`` the median per ``beta`` is
-    drawn as a line (NaN values, failed points, are left out).
+    drawn as a line. Points without a value (failed points; for the gap, every point whose
+    optimal status is not ``"optimal"``) are left out of both and marked by grey crosses along
+    the bottom edge, with a legend entry.
     """
     cols = _sweep_columns(data)
-    beta, vs = _sweep_float(cols, "beta"), _sweep_float(cols, value)
+    beta, vs = _sweep_float(cols, "beta"), _sweep_values(cols, value)
     if ax is not None:
         fig = ax.figure
     else:
@@ -168,6 +227,11 @@ def plot_gap_vs_beta(
     if len(ub) < ok.sum():
         med = [np.median(vs[ok][beta[ok] == b]) for b in ub]
         ax.plot(ub, med, "-", lw=2, color="C3", label="median per beta")
+    if not ok.all():
+        ax.plot(beta[~ok], np.full(int((~ok).sum()), 0.03), "x", color="0.45",
+                transform=ax.get_xaxis_transform(),
+                label=f"{_missing_text(value)} ({int((~ok).sum())} points)")  # fmt: skip
+    if len(ub) < ok.sum() or not ok.all():
         ax.legend(loc="best", fontsize="small")
     ax.set_xlabel(_sweep_label("beta"))
     ax.set_ylabel(_sweep_label(value))

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from ..compare import gap_census
 from .spec import SweepSpec, load_sweep_spec, sweep_spec_from_dict
 from .table import RESULTS_FILE, SPEC_FILE, read_table, records_from_rows
 
@@ -40,7 +41,8 @@ class SweepResult:
     status : str
         ``"complete"`` (every point of the spec is in the table) or ``"incomplete"``.
     message : str
-        Counts, and the number of points whose evaluation raised.
+        Counts, the number of points whose evaluation raised and, for a table with a
+        ``gap_percent`` column, :attr:`gap_summary`.
     n_errors : int
         Points of the table whose evaluation raised (``status == "error"``); a command line
         exits non-zero when there are any.
@@ -81,6 +83,12 @@ class SweepResult:
                 arr = np.array(values, dtype=object)
             out[h] = arr
         return out
+
+    @property
+    def gap_summary(self) -> str:
+        """How many points have a gap and, counted apart by ``optimal_status``, how many have
+        none (see :func:`~acrobot_ocp.compare.gap_census`); ``""`` without a gap column."""
+        return _gap_summary(self.header, self.records)
 
     def column(self, name: str) -> np.ndarray:
         """One column as an array; ``KeyError`` names the available columns."""
@@ -150,6 +158,14 @@ def _json_value(value: Any) -> Any:
     return value
 
 
+def _gap_summary(header: Sequence[str], records: Sequence[Mapping[str, Any]]) -> str:
+    if "gap_percent" not in header:
+        return ""
+    statuses = [r.get("optimal_status") for r in records]
+    gaps = [r.get("gap_percent", math.nan) for r in records]
+    return gap_census(statuses, [g if isinstance(g, float) else math.nan for g in gaps])
+
+
 def summarise(
     spec: SweepSpec,
     path: Path,
@@ -175,6 +191,9 @@ def summarise(
         )
     if counts.get("n_retried"):
         message += f"; {counts['n_retried']} error row(s) retried"
+    gaps = _gap_summary(header, records)
+    if gaps:
+        message += f"; {gaps}"
     if errors:
         message += (
             f"; {errors} point(s) raised an error (status 'error', see 'message'; "

@@ -28,11 +28,15 @@ SPEC_FILE = "sweep.json"
 
 
 def cell(value: Any) -> Any:
-    """A value as the CSV writer should see it: plain Python, one physical line."""
+    """A value as the CSV writer should see it: plain Python, one physical line; a missing
+    value (``None``, NaN: a stage without a result, a gap without an optimum) is an empty
+    cell, read back as NaN in a numeric column."""
     if value is None:
         return ""
     if isinstance(value, np.generic):
         value = value.item()
+    if isinstance(value, float) and math.isnan(value):
+        return ""
     if isinstance(value, str):
         return " ".join(value.splitlines())
     if isinstance(value, float):
