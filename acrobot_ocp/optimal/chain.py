@@ -357,7 +357,8 @@ def _answer(
         return out
     tf, _, chosen, what = min(candidates, key=lambda c: (c[0], c[1]))
     if chosen is not out:
-        notes.append(f"refinement failed: {why}; returning {what}: tf = {tf:.10g} s ({note})")
+        told = f" ({note})" if what != "the direct solution re-integrated" else ""
+        notes.append(f"refinement failed: {why}; returning {what}: tf = {tf:.10g} s{told}")
     return chosen
 
 
@@ -403,7 +404,7 @@ def _fallback_direct(problem: Problem, direct: Any) -> tuple[_Answer | None, str
     controls = tuple(float(v) for v in values[used])
     answer = _Answer(tf, controls, bounds[used][1:], np.full(nx, math.nan), np.zeros(0), None,
                      "fallback_direct", False)  # fmt: skip
-    return answer, f"the direct grid's own tf: {tf_d:.10g} s"
+    return answer, f"the direct solution re-integrated arrives at {tf:.10g} s (grid: {tf_d:.10g} s)"
 
 
 def _final_checks(
