@@ -98,7 +98,7 @@ def test_without_a_feasible_direct_the_feedback_arcs_are_the_answer(case3):
 
 
 def test_an_unverified_answer_slower_than_a_verified_direct_is_replaced(case3):
-    problem, fb, starts = case3
+    problem, _, starts = case3
     notes: list[str] = []
     a = _answer(problem, _unverified(2.40), starts, notes, NEAR_OPTIMAL)
     assert 2.394 < a.tf < 2.40 and a.status == "fallback_direct"
@@ -178,7 +178,10 @@ SPEC = {
     "beta": 4.0,
     "z0": ["pi", 0.0, 0.0, 0.5],
     "evaluate": "compare",
-    "grid": {"z1": {"start": "pi - 0.4", "stop": "pi + 0.4", "num": 4}, "z3": [-0.6, -0.2, 0.2, 0.6]},
+    "grid": {
+        "z1": {"start": "pi - 0.4", "stop": "pi + 0.4", "num": 4},
+        "z3": [-0.6, -0.2, 0.2, 0.6],
+    },
 }
 
 
@@ -209,7 +212,8 @@ def test_sweep_writes_empty_cells_and_counts_points_apart(tmp_path):
     assert float(by_index[0]["gap_percent"]) == 0.5
     gap = res.column("gap_percent")
     assert gap.dtype == float and np.isnan(gap[[5, 9]]).all() and np.isfinite(gap).sum() == 14
-    assert json.loads(json.dumps(res.to_dict(), allow_nan=False))["records"][5]["gap_percent"] is None
+    records = json.loads(json.dumps(res.to_dict(), allow_nan=False))["records"]
+    assert records[5]["gap_percent"] is None
     # The maps: the two points are grey, hatched, and the colorbar label says why.
     fig = res.plot("heatmap")
     ax, bar = fig.axes

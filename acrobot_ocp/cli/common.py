@@ -160,12 +160,29 @@ def _json_default(o: object) -> object:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
+def _strict(o: object) -> object:
+    """Plain data with every NaN or infinity as ``None``: strict JSON has no NaN, and a
+    number that is not one (a gap without an optimum, a stage without a result) is null."""
+    import numpy as np
+
+    if isinstance(o, dict):
+        return {k: _strict(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_strict(v) for v in o]
+    if isinstance(o, (np.ndarray, np.generic)):
+        return _strict(o.tolist())
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return o
+
+
 def write_json_atomic(path: str | Path, data: dict[str, Any]) -> None:
-    """Write JSON through a temporary file and ``os.replace``: the file on disk is always a
-    whole document, the previous one or the new one, even when interrupted."""
+    """Write strict JSON (NaN and infinities as ``null``) through a temporary file and
+    ``os.replace``: the file on disk is always a whole document, the previous one or the new
+    one, even when interrupted."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(data, indent=2, default=_json_default) + "\n"
+    text = json.dumps(_strict(data), indent=2, default=_json_default, allow_nan=False) + "\n"
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "w") as fh:

@@ -88,7 +88,12 @@ def _missing_text(value: str) -> str:
 
 
 #: Style of the points (or cells) without a value: grey, hatched.
-_MISSING = {"facecolor": "0.85", "edgecolor": "0.45", "hatch": "///", "linewidth": 0.0}
+_MISSING: dict[str, Any] = {
+    "facecolor": "0.85",
+    "edgecolor": "0.45",
+    "hatch": "///",
+    "linewidth": 0.0,
+}
 
 
 def _grey_cells(ax: Any, ux: np.ndarray, uy: np.ndarray, empty: np.ndarray) -> int:
