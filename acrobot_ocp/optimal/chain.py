@@ -315,7 +315,7 @@ def _answer(
 ) -> _Answer:
     """The indirect solution where it converged (else the switching-time one) and its status;
     should the refinement not give a successful answer faster than the feedback law, the
-    fastest feasible candidate the run holds instead (:func:`_fallback`)."""
+    fastest feasible candidate the run holds instead (:func:`_fallback_direct`)."""
     nx = int(problem.model.nx)
     sto, ind = p.sto, p.ind
     if sto is None or not sto.success:
@@ -352,13 +352,14 @@ def _answer(
     verified, note = _fallback_direct(problem, direct)
     if verified is not None:
         candidates.append((verified.tf, 1, verified, "the direct solution re-integrated"))
+        if fb is not None and math.isfinite(tf_fb) and verified.tf >= tf_fb:
+            note = f"the direct solution re-integrated arrives later, at {verified.tf:.10g} s"
     if not candidates:
         notes.append(f"refinement failed: {why}; {note}")
         return out
     tf, _, chosen, what = min(candidates, key=lambda c: (c[0], c[1]))
     if chosen is not out:
-        told = f" ({note})" if what != "the direct solution re-integrated" else ""
-        notes.append(f"refinement failed: {why}; returning {what}: tf = {tf:.10g} s{told}")
+        notes.append(f"refinement failed: {why}; returning {what}: tf = {tf:.10g} s ({note})")
     return chosen
 
 
@@ -404,7 +405,8 @@ def _fallback_direct(problem: Problem, direct: Any) -> tuple[_Answer | None, str
     controls = tuple(float(v) for v in values[used])
     answer = _Answer(tf, controls, bounds[used][1:], np.full(nx, math.nan), np.zeros(0), None,
                      "fallback_direct", False)  # fmt: skip
-    return answer, f"the direct solution re-integrated arrives at {tf:.10g} s (grid: {tf_d:.10g} s)"
+    solver = getattr(direct, "status", "")
+    return answer, f"the direct grid's tf: {tf_d:.10g} s" + (f", {solver}" if solver else "")
 
 
 def _final_checks(
