@@ -233,3 +233,13 @@ def test_gap_vs_beta_marks_points_without_an_optimum():
     points, crosses = ax.lines[0], ax.lines[-1]
     assert len(points.get_xdata()) == 3 and list(crosses.get_xdata()) == [3.0]
     assert "no verified optimum (1 points)" in [t.get_text() for t in ax.get_legend().texts]
+
+
+def test_cli_json_is_strict(tmp_path):
+    """The command line writes ``null`` for a number that is not one, never ``NaN``."""
+    from acrobot_ocp.cli.common import write_json_atomic
+
+    path = tmp_path / "doc.json"
+    write_json_atomic(path, {"gap_percent": math.nan, "z": np.array([1.0, np.inf]), "n": 3})
+    assert "NaN" not in path.read_text() and "Infinity" not in path.read_text()
+    assert json.loads(path.read_text()) == {"gap_percent": None, "z": [1.0, None], "n": 3}
