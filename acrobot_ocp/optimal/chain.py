@@ -151,8 +151,10 @@ def refine(
     Returns
     -------
     OptimalResult
-        Failures are data: the best solution found is returned with a status saying why; it
-        is never slower than the feedback law (``status = "fallback_feedback"`` then).
+        Failures are data: the best solution found is returned with a status saying why.
+        When the refinement gives no successful answer faster than the feedback law, the
+        result is the fastest feasible candidate of the run: the direct solution re-integrated
+        and verified (``"fallback_direct"``), else the feedback arcs (``"fallback_feedback"``).
 
     Raises
     ------
