@@ -8,8 +8,9 @@ CasADi graphs are built on the first case and cached, so the first case carries 
 construction cost -- it is reported, not hidden). The baseline is the direct solve of the
 same case in the same process: the table gives the refinement's cost as a ratio of it.
 
-Run ``python benchmarks/bench_optimal.py`` (Table I and ``problems/random20.toml``, ~3 min) or
-``--quick`` (Table I only, ~20 s).
+Run ``python benchmarks/bench_optimal.py`` (Table I and ``problems/random20.toml``, ~3 min),
+``--quick`` (Table I only, ~20 s) or ``--suite long`` (``problems/long_swingups.toml``: weak
+torque, horizons of 6.7 to 30 s, solved by multiple shooting; tens of minutes).
 """
 
 from __future__ import annotations
@@ -62,8 +63,11 @@ def _fmt(times) -> str:
     return "[" + ", ".join(f"{t:.6f}" for t in times) + "]"
 
 
-def main(quick: bool = False, processes: int | None = None) -> str:
-    suites = ["table1.toml"] if quick else ["table1.toml", "random20.toml"]
+SUITES = {"short": ["table1.toml", "random20.toml"], "long": ["long_swingups.toml"]}
+
+
+def main(quick: bool = False, processes: int | None = None, suite: str = "short") -> str:
+    suites = ["table1.toml"] if quick else SUITES[suite]
     timing_rows, answer_rows = [], []
     totals, refines, chain_no_direct = [], [], []
     for suite in suites:
@@ -116,7 +120,9 @@ def main(quick: bool = False, processes: int | None = None) -> str:
         "",
         f"Median total per case: {statistics.median(totals):.2f} s; median without the direct "
         f"solve: {statistics.median(chain_no_direct):.2f} s; median refine alone: "
-        f"{statistics.median(refines):.2f} s (goal: total < 2 s).",
+        f"{statistics.median(refines):.2f} s; slowest total {max(totals):.2f} s "
+        f"(goal: {'median < 10 s, none over 60 s' if suite == 'long' else 'total < 2 s'}); "
+        f"{sum(r[-1] == 'optimal' for r in answer_rows)} of {len(answer_rows)} cases optimal.",
         "",
         markdown_table(
             answer_rows,
@@ -145,7 +151,11 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="Table I only")
     parser.add_argument(
+        "--suite", choices=sorted(SUITES), default="short",
+        help="short: Table I and random20 (default); long: problems/long_swingups.toml",
+    )  # fmt: skip
+    parser.add_argument(
         "--processes", type=int, help="search processes (default: refine's, the usable CPUs)"
     )
     args = parser.parse_args()
-    print(main(quick=args.quick, processes=args.processes))
+    print(main(quick=args.quick, processes=args.processes, suite=args.suite))
