@@ -66,7 +66,10 @@ class SwitchingTimeSolution:
         solve (:mod:`~acrobot_ocp.optimal.multiple_shooting`), the anchors of the starts
         that move from this solution; not written by :meth:`to_dict`.
     status, success, message
-        Outcome (``"converged"``, IPOPT's status when not polished, ``"polish_<why>"`` when
+        Outcome (``"converged"``; ``"converged_ms"`` when a long horizon's solution is the
+        multiple-shooting one on the accurate grid, its node defects below 1e-10, because the
+        single flow cannot resolve ``g`` to Newton's tolerance; IPOPT's status when not
+        polished, ``"polish_<why>"`` when
         the accurate Newton polish failed -- then ``success`` is false and the durations are
         the search grid's), acceptance and an account of the rounds.
     """

@@ -12,6 +12,7 @@ system polishes the result on the accurate grid.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -77,6 +78,10 @@ def _sto_solver(
 
 #: IPOPT's return statuses of a solved problem.
 IPOPT_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+#: The largest node or terminal violation of a multiple-shooting solution on the accurate grid
+#: that is accepted when Newton's single flow cannot resolve ``g`` (status ``"converged_ms"``).
+MS_ACCURATE = 1e-10
 
 
 def _solve_in_box(
@@ -146,11 +151,16 @@ def _first_crossing(
     durations: Floats,
     h_max: float,
     stages: int,
+    arc_starts: Sequence[np.ndarray] | None = None,
 ) -> tuple[list[float], list[float]] | None:
     """For a scalar terminal surface: the arcs up to an earlier crossing of ``g = 0``, or None.
 
     The minimum-time problem asks for the first arrival on the surface; an extremal of the
     switching-time problem that crosses it earlier is not a candidate (a shorter one exists).
+    ``arc_starts``: the state at the start of every arc (a multiple-shooting solution's),
+    from which each arc is integrated instead of chaining the arcs from ``z0``; over a long
+    horizon the chained flow of a coarse grid drifts from the solution and would cross
+    where the solution does not.
     """
     g_fun, ng = terminal_constraint(problem.model, problem.eps)
     if ng != 1:
@@ -161,6 +171,8 @@ def _first_crossing(
     t_total = float(np.sum(durations))
     elapsed = 0.0
     for k, (u, d) in enumerate(zip(controls, durations, strict=True)):
+        if arc_starts is not None:
+            z = np.asarray(arc_starts[k], dtype=float)
         n = steps_for([d], h_max)[0]
         nodes = np.array(arc_flow(problem.model, n, False, stages, True)(z, d, u))
         gs = np.array(g_fun(nodes)).reshape(-1)
@@ -379,6 +391,15 @@ class _Rounds:
     ms_violation: float | None = None  # max |constraint| of a last round by multiple shooting
     anchors: tuple[np.ndarray, np.ndarray] | None = None  # states known near the start
 
+    def arc_starts(self, z0: np.ndarray) -> list[np.ndarray] | None:
+        """The state at every arc's start from the last multiple-shooting solve, else None."""
+        if self.layout is None or self.states is None or self.ms_violation is None:
+            return None
+        if len(self.layout.segments) != len(self.controls):
+            return None
+        first = np.cumsum(self.layout.segments)[:-1] - 1  # the node where arc k + 1 starts
+        return [np.asarray(z0, dtype=float), *self.states[first]]
+
     def nodes(self) -> tuple[np.ndarray, np.ndarray] | None:
         """The last multiple-shooting solve's node times and states, else the anchors."""
         if self.layout is None or self.states is None:
@@ -483,7 +504,8 @@ def _search_rounds(
             s.notes.append(f"{r} arc(s) collapsed or merged")
             s.controls, s.ds, stale = new_u, new_d, True
             continue
-        cut = _first_crossing(problem, s.controls, s.d_sol, h_search, stages)
+        starts = s.arc_starts(problem.z0)
+        cut = _first_crossing(problem, s.controls, s.d_sol, h_search, stages, starts)
         if cut is not None:
             s.notes.append(f"crossed g = 0 early: truncated to {len(cut[0])} arc(s)")
             s.removed += len(s.controls) - len(cut[0])
@@ -562,7 +584,7 @@ def _polish(
         # nodes (no trust box: the search's solution is already in the basin).
         layout = layout_for(s.d_sol, h_max)
         states = node_states(problem, s.controls, s.d_sol, layout, stages, s.nodes())
-        d_re, nu_re, re_status, it, *_ = solve_in_box_ms(
+        d_re, nu_re, re_status, it, _, violation, nodes = solve_in_box_ms(
             problem, s.controls, s.d_sol, states, layout, stages, None, 0.01 * search_tol,
             max_iter,
         )  # fmt: skip
@@ -572,6 +594,12 @@ def _polish(
         )
         s.iterations += it
         s.notes.append(f"multiple shooting on the accurate grid ({re_status}): Newton {nstatus}")
+        if nstatus != "converged" and re_status in IPOPT_OK and violation <= MS_ACCURATE:
+            # The single flow from z0 cannot resolve g to the Newton tolerance over this
+            # horizon; the multiple-shooting solution on the accurate grid is the answer.
+            s.d_sol, s.nu, s.steps, s.status = d_re, nu_re, fine, "converged_ms"
+            s.layout, s.states, s.ms_violation = layout, nodes, violation
+            return sto_hessian(problem, s.controls, d_re, nu_re, fine, stages)
     if nstatus != "converged":
         d_re, nu_re, re_status, it, *_ = _solve_in_box(
             problem, s.controls, s.d_sol, fine, stages, trust, search_tol, max_iter
@@ -604,8 +632,8 @@ def _solution(
     g, A, xs = sto_gradient(problem, s.controls, s.d_sol, s.steps, stages)
     resid = float(np.max(np.abs(g)))
     kkt = float(np.max(np.abs(1.0 + A.T @ s.nu)))
-    success = s.status == "converged" or s.status in IPOPT_OK
-    if s.ms_violation is not None and s.status in IPOPT_OK:
+    success = s.status in ("converged", "converged_ms") or s.status in IPOPT_OK
+    if s.ms_violation is not None and (s.status in IPOPT_OK or s.status == "converged_ms"):
         # A multiple-shooting search result: its own constraints are the measure. The single
         # flow from z0 amplifies the difference of the two grids by the horizon's sensitivity
         # (to 1e-6 over 10 s), which the accurate polish removes.
@@ -628,7 +656,7 @@ def _solution(
         terminal_residual=resid,
         kkt_residual=kkt,
         steps=s.steps,
-        h_max=h_max if s.status == "converged" else h_search,
+        h_max=h_max if s.status in ("converged", "converged_ms") else h_search,
         iterations=s.iterations,
         removed=s.removed,
         status=s.status,
