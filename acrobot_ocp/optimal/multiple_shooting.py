@@ -118,9 +118,8 @@ def node_states(
 
 def _ms_ipopt(tol: float, max_iter: int) -> tuple[tuple[str, Any], ...]:
     """IPOPT with the exact Hessian: the node states make the problem sparse and each
-    constraint mildly non-linear, where a quasi-Newton Hessian stalls. A monotone barrier
-    from ``mu = 1e-2`` (the start is nearly feasible and inside its box) stays in the start's
-    basin more often than the adaptive one."""
+    constraint mildly non-linear, where a quasi-Newton Hessian stalls. (A monotone barrier
+    from ``mu = 1e-2`` lost the best optimum of issue 15's beta = 2 row, 9.328 s.)"""
     return tuple(
         sorted(
             {
@@ -130,8 +129,7 @@ def _ms_ipopt(tol: float, max_iter: int) -> tuple[tuple[str, Any], ...]:
                 "constr_viol_tol": tol,
                 "acceptable_tol": 1e3 * tol,
                 "max_iter": int(max_iter),
-                "mu_strategy": "monotone",
-                "mu_init": 1e-2,
+                "mu_strategy": "adaptive",
             }.items()
         )
     )
