@@ -118,8 +118,7 @@ def node_states(
 
 def _ms_ipopt(tol: float, max_iter: int) -> tuple[tuple[str, Any], ...]:
     """IPOPT with the exact Hessian: the node states make the problem sparse and each
-    constraint mildly non-linear, where a quasi-Newton Hessian stalls. (A monotone barrier
-    from ``mu = 1e-2`` lost the best optimum of issue 15's beta = 2 row, 9.328 s.)"""
+    constraint mildly non-linear, where a quasi-Newton Hessian stalls."""
     return tuple(
         sorted(
             {
