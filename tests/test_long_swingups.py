@@ -1,0 +1,42 @@
+"""Long swing-ups (issue 15): weak torque, many switches, solved by multiple shooting.
+
+The rows of the issue's table on the paper's model (``eps = 0.1``): the energy law's and the
+direct solution's times, and the best optimum known, which the chain must reach (or beat)
+as a verified strict local minimum faster than the direct solution.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from acrobot_ocp import Problem, load_model, make_acrobot, refine, simulate, solve_min_time
+
+pytestmark = pytest.mark.heavy
+
+# (z0, beta, feedback tf, feedback switches, best optimum known, s)
+ROWS = {
+    "beta3": ((math.pi, 0.0, 0.5, 0.5), 3.0, 7.609438, 7, 6.148180816637),
+    "beta2": ((math.pi, 0.0, 0.5, 0.5), 2.0, 10.382150, 11, 9.327983085521),
+    "beta2_case2": ((math.pi, 0.0, 0.0, 1.0), 2.0, 8.937359, 8, 8.645235161033),
+}
+
+
+@pytest.mark.parametrize("row", sorted(ROWS))
+def test_issue_rows_end_optimal_below_the_direct_time(row):
+    z0, beta, tf_feedback, switches, best_known = ROWS[row]
+    problem = Problem(make_acrobot(load_model("banavar_mahindrakar")), np.array(z0), beta=beta)
+    feedback = simulate(problem)
+    assert feedback.tf == pytest.approx(tf_feedback, abs=1e-6)
+    assert len(feedback.switch_times) == switches
+    direct = solve_min_time(problem, guess=feedback)
+    result = refine(problem, direct, feedback=feedback)
+    assert result.status == "optimal", result.message
+    assert result.second_order["verdict"] == "strict_local_minimum"
+    assert result.pmp is not None and result.pmp.max_residual <= 1e-8, result.pmp.message
+    assert result.tf < direct.tf < feedback.tf
+    # The best optimum known, or a better one.
+    assert result.tf <= best_known + 1e-9, result.message
+    assert result.tf_doubling_change <= 1e-9
