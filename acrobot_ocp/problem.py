@@ -31,6 +31,7 @@ from .options import (
     settings_keys,
 )
 from .params import DEFAULT_MODEL, data_dir, load_model, read_toml
+from .terminal import Target, base_model, check_target_name, with_target
 
 if TYPE_CHECKING:
     import casadi as ca
@@ -44,6 +45,7 @@ __all__ = [
     "load_problems",
     "load_suite",
     "parse_number",
+    "resolve_target",
 ]
 
 #: Keys allowed in each per-method settings table of a problem file: the fields of the
@@ -52,9 +54,9 @@ __all__ = [
 SETTINGS_KEYS: dict[str, frozenset[str]] = settings_keys()
 
 #: Top-level keys of a problem file.
-PROBLEM_KEYS = frozenset({"model", "z0", "beta", "eps", "delta", "name", "description"}) | set(
-    SETTINGS_KEYS
-)
+PROBLEM_KEYS = frozenset(
+    {"model", "z0", "beta", "eps", "delta", "name", "description", "target"}
+) | set(SETTINGS_KEYS)
 
 _BINARY: dict[type[ast.operator], Callable[[float, float], float]] = {
     ast.Add: operator.add,
@@ -184,6 +186,14 @@ class Problem:
         Per-method settings tables (``feedback``, ``direct``, ``optimal``; see
         :data:`SETTINGS_KEYS`), validated by the options classes of :mod:`acrobot_ocp.options`
         when the problem is built and kept as given; :meth:`options` returns them validated.
+    description : str
+        Free text.
+    target : {"energy", "upright", "catch"} or Target
+        The terminal set (see :mod:`acrobot_ocp.terminal`): the surface ``S = 0`` (default),
+        the upright point, or the boundary of the saturated LQR's estimated region of
+        attraction ``V(w) = rho``. A name is resolved when the problem is built (see
+        :func:`resolve_target`) and the model returned by :attr:`model` then carries the set;
+        :attr:`terminal_set` is the resolved :class:`~acrobot_ocp.terminal.Target`.
     """
 
     model: ControlAffineModel
@@ -194,6 +204,7 @@ class Problem:
     name: str = "problem"
     settings: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     description: str = ""
+    target: str | Target = "energy"
 
     def __post_init__(self) -> None:
         z0, beta, eps, delta = _checked_values(
@@ -203,6 +214,8 @@ class Problem:
         object.__setattr__(self, "beta", beta)
         object.__setattr__(self, "eps", eps)
         object.__setattr__(self, "delta", delta)
+        if not isinstance(self.target, Target):
+            check_target_name(self.target)
         if isinstance(self.model, Acrobot):
             energies = self.model.equilibrium_energies()
             gap = energies["E_uu"] - energies["E_dd"]
@@ -212,6 +225,14 @@ class Problem:
                     f"{gap:.6g} J: the surface Ehat = -eps would lie below the lowest energy"
                 )
         object.__setattr__(self, "settings", _checked_settings(self.settings))
+        # The base model first: a copy (replace) of a problem with a target starts from it.
+        object.__setattr__(self, "model", base_model(self.model))
+        object.__setattr__(self, "model", with_target(self.model, resolve_target(self)))
+
+    @property
+    def terminal_set(self) -> Target:
+        """The resolved terminal set (``Target()`` for the energy surface)."""
+        return getattr(self.model, "target", None) or Target()
 
     @overload
     def options(self, method: Literal["feedback"]) -> FeedbackOptions: ...
@@ -287,9 +308,10 @@ class Problem:
         return replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain-data description (model name and parameters, z0, beta, eps, delta, settings)."""
+        """Plain-data description (model name and parameters, z0, beta, eps, delta, settings;
+        with a target other than ``"energy"`` also ``target`` and ``target_set``)."""
         params = getattr(self.model, "params", None)
-        return {
+        out: dict[str, Any] = {
             "name": self.name,
             "model": getattr(self.model, "name", type(self.model).__name__),
             "model_params": params.to_dict() if params is not None else None,
@@ -299,6 +321,66 @@ class Problem:
             "delta": float(self.delta),
             "settings": {k: dict(v) for k, v in self.settings.items()},
         }
+        if self.terminal_set.kind != "energy":
+            out["target"] = self.terminal_set.kind
+            out["target_set"] = self.terminal_set.to_dict()
+        return out
+
+
+def _upright_turns(problem: Problem) -> tuple[np.ndarray, str]:
+    """The upright state nearest, in whole turns of each angle, to the end of the start guess.
+
+    The start guess of the direct solver is the energy law's trajectory to ``S = 0``
+    (:func:`acrobot_ocp.simulation.simulate`); its end angles rounded to multiples of
+    ``2 pi`` give the centre ``(2 pi k1, 2 pi k2, 0, 0)``. A model that is not an acrobot has
+    no angles: its centre is the origin.
+    """
+    nx = int(problem.model.nx)
+    if not isinstance(problem.model, Acrobot):
+        return np.zeros(nx), "the origin"
+    from .simulation import simulate  # late: the simulator imports this module
+
+    guess = simulate(replace(problem, target="energy"), balance=False)
+    z_end = np.asarray(guess.z[-1], dtype=float)
+    turns = np.round(z_end[:2] / (2.0 * math.pi))
+    center = np.zeros(nx)
+    center[:2] = 2.0 * math.pi * turns
+    how = (
+        f"angles (z1, z2) = 2 pi * ({int(turns[0])}, {int(turns[1])}): the multiples of 2 pi "
+        f"nearest to the end of the energy-law start guess (t = {guess.tf:.6g} s, "
+        f"z1 = {z_end[0]:.6g}, z2 = {z_end[1]:.6g})"
+    )
+    return center, how
+
+
+def resolve_target(problem: Problem) -> Target:
+    """The terminal set that ``problem.target`` names, resolved on ``problem``.
+
+    ``"upright"`` is the point ``(2 pi k1, 2 pi k2, 0, 0)`` nearest to the end of the
+    energy-law start guess (the origin for a model without angles); ``"catch"`` is the
+    ellipsoid ``V(w) = w^T P w = rho`` about that point, ``P`` from the LQR designed with the
+    ``[feedback]`` weights ``Q``, ``R`` and ``rho`` the estimated region of attraction of the
+    saturated LQR (:func:`acrobot_ocp.roa.catch_level`, cached per model, ``beta`` and
+    weights). A :class:`~acrobot_ocp.terminal.Target` is returned as given.
+    """
+    if isinstance(problem.target, Target):
+        return problem.target
+    kind = check_target_name(problem.target)
+    if kind == "energy":
+        return Target()
+    center, how = _upright_turns(problem)
+    if kind == "upright":
+        return Target.point(center, how=f"upright point at {how}")
+    if not isinstance(problem.model, Acrobot):
+        raise ValueError(
+            "target 'catch' needs an acrobot (the LQR design); give a "
+            "Target.ellipsoid(P, rho, center) for another model"
+        )
+    from .roa import catch_level  # late: the estimate simulates the closed loop
+
+    opts = problem.options("feedback")
+    est = catch_level(problem.model, problem.beta, opts.Q, opts.R)
+    return Target.ellipsoid(est.P, est.rho, center, how=f"{est.how}; centre at {how}")
 
 
 def _problem_from_table(
@@ -335,6 +417,7 @@ def _problem_from_table(
         # symbolic work on a first run), so that a bad file is answered at once.
         _checked_values(np.array(z0), Acrobot.nx, beta, eps, delta)
         _checked_settings(settings)
+        check_target_name(table.get("target", "energy"))
         return Problem(
             model=make_acrobot(params),
             z0=np.array(z0),
@@ -344,6 +427,7 @@ def _problem_from_table(
             name=str(table.get("name", default_name)),
             settings=settings,
             description=str(table.get("description", "")),
+            target=check_target_name(table.get("target", "energy")),
         )
     except ValueError as exc:
         raise ValueError(f"{origin}: {exc}") from None
