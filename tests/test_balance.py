@@ -25,9 +25,11 @@ def test_v_decreases_on_fresh_samples_of_the_set(model, beta):
     rng = np.random.default_rng(12345)
     d = rng.normal(size=(20_000, 4))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
-    w = np.sqrt(est.rho) * (rng.uniform(size=(20_000, 1)) ** 0.25 * d) @ np.linalg.cholesky(
-        np.linalg.inv(est.P)
-    ).T
+    w = (
+        np.sqrt(est.rho)
+        * (rng.uniform(size=(20_000, 1)) ** 0.25 * d)
+        @ np.linalg.cholesky(np.linalg.inv(est.P)).T
+    )
     assert np.all(np.einsum("ni,ij,nj->n", w, est.P, w) <= est.rho * (1 + 1e-12))
     assert np.all(v_dot(model, lqr, beta, w) < 0.0)
 
@@ -42,7 +44,7 @@ def test_closed_loop_from_inside_converges(model):
     # Inside, on 0.999 of the boundary level, and shifted by whole turns of the angles.
     w = np.sqrt(0.999 * est.rho) * d @ np.linalg.cholesky(np.linalg.inv(est.P)).T
     z = w + np.array([2 * np.pi, -2 * np.pi, 0.0, 0.0])
-    t, traj = closed_loop(model, lqr, beta, z, 20.0)
+    _, traj = closed_loop(model, lqr, beta, z, 20.0)
     assert np.all(np.linalg.norm(wrap_angles(traj[-1]), axis=1) <= BALANCED)
     ws = wrap_angles(traj.reshape(-1, 4))
     v = np.einsum("ni,ij,nj->n", ws, est.P, ws)

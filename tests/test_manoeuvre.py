@@ -1,0 +1,69 @@
+"""The whole manoeuvre: the feedback catch, the catch target, the comparison's JSON fields."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from acrobot_ocp import load_problem
+from acrobot_ocp.manoeuvre import (
+    BalanceComparison,
+    OptimalManoeuvre,
+    compare_balance,
+    feedback_manoeuvre,
+)
+from acrobot_ocp.roa import catch_level
+from acrobot_ocp.terminal import TargetAcrobot
+
+
+@pytest.fixture(scope="module")
+def case1():
+    return load_problem("table1_case1.toml").replace(target="catch")
+
+
+def test_catch_target_is_the_estimated_set(case1):
+    target = case1.terminal_set
+    est = catch_level(case1.model, case1.beta)
+    assert isinstance(case1.model, TargetAcrobot) and target.kind == "catch"
+    assert target.rho == est.rho and np.array(target.P) == pytest.approx(est.P)
+    centre = np.array(target.center)
+    # g = rho - V >= 0 inside: the centre is inside, z0 (hanging) far outside.
+    assert case1.S(centre) == pytest.approx(est.rho)
+    assert case1.S(case1.z0) < 0.0 and not case1.already_reached
+    assert "estimate" in target.how and "nearest" in target.how
+
+
+def test_feedback_not_caught_within_a_short_time(case1):
+    est = catch_level(case1.model, case1.beta)
+    fb = feedback_manoeuvre(case1, est, max_time=20.0)
+    assert math.isfinite(fb.energy_tf) and fb.energy_tf < 20.0
+    assert fb.catch_time is None and fb.time_to_balance is None
+    assert fb.to_dict()["catch_time"] is None  # null in JSON
+    comparison = BalanceComparison(
+        case1, est, fb, {"catch": OptimalManoeuvre(case1, None, None, None, math.nan, None, 0.0)},
+        status="failed", message="not solved",
+    )  # fmt: skip
+    out = json.loads(json.dumps(comparison.to_dict()))
+    assert out["target"] == "catch" and out["rho_method"] == "estimate"
+    assert out["rho"] == est.rho and out["rho_how"] == est.how
+    assert out["feedback"]["catch_time"] is None
+    assert out["optimal"]["tf"] is None and out["optimal"]["time_to_balance"] is None
+    assert comparison.plot() is not None
+
+
+@pytest.mark.heavy
+def test_compare_balance_table1_case2_upright():
+    problem = load_problem("table1_case2.toml").replace(target="upright")
+    comparison = compare_balance(problem, targets=("upright",), max_time=50.0, processes=1)
+    upright = comparison.optimal["upright"]
+    assert upright.direct.success
+    # The direct solution ends on the upright point; from there the LQR has nothing to do.
+    assert upright.end_state is not None
+    assert np.linalg.norm(upright.end_state - np.array(problem.terminal_set.center)) <= 1e-6
+    assert upright.time_to_balance == pytest.approx(upright.tf, abs=1e-12)
+    out = json.loads(json.dumps(comparison.to_dict()))
+    assert out["target"] == "upright" and out["optimal"]["tf"] == pytest.approx(upright.tf)
+    assert out["status"] == comparison.status
