@@ -43,6 +43,9 @@ COARSE_LEVEL = 3.0
 #: and at least ``TF_MAX_FLOOR`` s (a start near the surface reaches it at once).
 TF_MAX_FACTOR = 3.0
 TF_MAX_FLOOR = 10.0
+#: IPOPT iterations per attempt of the direct solves to a balance target: from the energy
+#: law's guess the transfer to a point takes longer to converge than to the energy surface.
+DIRECT_MAX_ITER = 1000
 
 
 def _acrobot(problem: Problem) -> Acrobot:
@@ -252,9 +255,13 @@ def optimal_manoeuvre(
             target=Target.ellipsoid(np.diag(COARSE_WEIGHTS), COARSE_LEVEL, centre, how="coarse")
         )
         # A start inside the coarse ellipsoid goes to the target from the guess directly.
-        warm = None if coarse.already_reached else solve_min_time(coarse, guess, tf_max=tf_max)
+        warm = (
+            None
+            if coarse.already_reached
+            else solve_min_time(coarse, guess, tf_max=tf_max, max_iter=DIRECT_MAX_ITER)
+        )
     start_from = warm if warm is not None and warm.success else guess
-    direct = solve_min_time(problem, guess=start_from, tf_max=tf_max)
+    direct = solve_min_time(problem, guess=start_from, tf_max=tf_max, max_iter=DIRECT_MAX_ITER)
     feedback = dataclasses.replace(guess, tf=math.nan)
     optimal = refine(
         problem, direct if direct.success else None, feedback=feedback, **refine_options

@@ -67,3 +67,31 @@ def test_compare_balance_table1_case2_upright():
     out = json.loads(json.dumps(comparison.to_dict()))
     assert out["target"] == "upright" and out["optimal"]["tf"] == pytest.approx(upright.tf)
     assert out["status"] == comparison.status
+
+
+def _balance_case(name: str):
+    from acrobot_ocp import load_suite
+
+    return next(p for p in load_suite("balance.toml") if p.name == name)
+
+
+@pytest.mark.heavy
+@pytest.mark.parametrize(
+    "name, target", [("balance_spong_weak", "upright"), ("balance_gymnasium_weak", "catch")]
+)
+def test_weak_torque_presets_end_optimal(name, target):
+    """Spong's acrobot with beta = 6 N m to the upright point, the Gymnasium acrobot with
+    beta = 4 N m to the catch set: a PMP-verified strict local minimum, and the saturated LQR
+    balances from its end state."""
+    from acrobot_ocp import simulate
+    from acrobot_ocp.manoeuvre import optimal_manoeuvre
+
+    problem = _balance_case(name).replace(target=target)
+    guess = simulate(problem.replace(target="energy"), balance=False)
+    man = optimal_manoeuvre(problem, guess, processes=1)
+    assert man.status == "optimal", man.to_dict()["message"]
+    assert man.optimal.pmp.max_residual <= 1e-8
+    assert man.optimal.second_order["verdict"] == "strict_local_minimum"
+    assert man.time_to_balance is not None and man.time_to_balance >= man.tf
+    g = problem.S(man.end_state)
+    assert np.max(np.abs(g)) <= 1e-8  # on the target: the point, or the boundary V = rho
