@@ -242,7 +242,8 @@ def optimal_manoeuvre(
     from ``guess`` (the energy law's trajectory) and starts from that solution; always with
     ``tf <= max(TF_MAX_FACTOR * guess.tf, TF_MAX_FLOOR)``. :func:`~acrobot_ocp.optimal.refine`
     gets the energy law's arcs as a start but not its time as a bound (it ends on ``S = 0``,
-    not on the target).
+    not on the target), and ``refine_options`` (default ``field_samples=0``, see
+    :func:`compare_balance`).
     """
     from .ocp import solve_min_time
     from .optimal import refine
@@ -263,6 +264,7 @@ def optimal_manoeuvre(
     start_from = warm if warm is not None and warm.success else guess
     direct = solve_min_time(problem, guess=start_from, tf_max=tf_max, max_iter=DIRECT_MAX_ITER)
     feedback = dataclasses.replace(guess, tf=math.nan)
+    refine_options.setdefault("field_samples", 0)
     optimal = refine(
         problem, direct if direct.success else None, feedback=feedback, **refine_options
     )
@@ -323,7 +325,6 @@ def compare_balance(
     estimate = catch_level(_acrobot(problem), problem.beta, opts.Q, opts.R)
     feedback = feedback_manoeuvre(problem, estimate, max_time, t_balance)
     guess = simulate(problem.replace(target="energy"), balance=False)
-    refine_options.setdefault("field_samples", 0)
     # The upright point lies inside the catch set: its direct solution warm-starts the
     # catch, whose ellipsoid is thin (the LQR's gains are large).
     order = sorted(names, key=lambda n: n != "upright")
