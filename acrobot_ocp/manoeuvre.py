@@ -228,6 +228,32 @@ def feedback_manoeuvre(
     return FeedbackManoeuvre(traj, float(traj.tf), t_catch, total, max_time)
 
 
+def direct_to_target(problem: Problem, guess: Any, warm: Any = None, *, staged: bool = True) -> Any:
+    """The direct solution to ``problem``'s balance target, warm-started in stages.
+
+    From ``warm`` (a direct solution to a nearby target) when it succeeded; else (``staged``)
+    the catch set goes through the upright point (its centre, inside it) and the upright point
+    through the coarse ellipsoid :data:`COARSE_LEVEL` about it, which starts from ``guess``
+    (the energy law's trajectory). Every solve keeps
+    ``tf <= max(TF_MAX_FACTOR * guess.tf, TF_MAX_FLOOR)``.
+    """
+    from .ocp import solve_min_time
+
+    tf_max = max(TF_MAX_FACTOR * float(guess.tf), TF_MAX_FLOOR)
+    if (warm is None or not warm.success) and staged:
+        centre = problem.terminal_set.center
+        if problem.terminal_set.kind == "catch":
+            point = Target.point(centre, how="the catch set's centre")
+            nearby, further = problem.replace(target=point), True
+        else:
+            ellipsoid = Target.ellipsoid(np.diag(COARSE_WEIGHTS), COARSE_LEVEL, centre, "coarse")
+            nearby, further = problem.replace(target=ellipsoid), False
+        # A start inside the nearby set goes to the target from the guess directly.
+        warm = None if nearby.already_reached else direct_to_target(nearby, guess, staged=further)
+    start_from = warm if warm is not None and warm.success else guess
+    return solve_min_time(problem, guess=start_from, tf_max=tf_max, max_iter=DIRECT_MAX_ITER)
+
+
 def optimal_manoeuvre(
     problem: Problem,
     guess: Any,
@@ -237,32 +263,15 @@ def optimal_manoeuvre(
 ) -> OptimalManoeuvre:
     """The direct and refined swing-up to ``problem``'s target, then the LQR's time.
 
-    The direct solver starts from ``warm`` (a direct solution to a nearby target) when given,
-    else it first reaches the coarse ellipsoid :data:`COARSE_LEVEL` about the target's centre
-    from ``guess`` (the energy law's trajectory) and starts from that solution; always with
-    ``tf <= max(TF_MAX_FACTOR * guess.tf, TF_MAX_FLOOR)``. :func:`~acrobot_ocp.optimal.refine`
-    gets the energy law's arcs as a start but not its time as a bound (it ends on ``S = 0``,
-    not on the target), and ``refine_options`` (default ``field_samples=0``, see
-    :func:`compare_balance`).
+    The direct solution comes from :func:`direct_to_target` (``guess``, ``warm``).
+    :func:`~acrobot_ocp.optimal.refine` gets the energy law's arcs as a start but not its
+    time as a bound (it ends on ``S = 0``, not on the target), and ``refine_options``
+    (default ``field_samples=0``, see :func:`compare_balance`).
     """
-    from .ocp import solve_min_time
     from .optimal import refine
 
     start = time.perf_counter()
-    tf_max = max(TF_MAX_FACTOR * float(guess.tf), TF_MAX_FLOOR)
-    if warm is None or not warm.success:
-        centre = problem.terminal_set.center
-        coarse = problem.replace(
-            target=Target.ellipsoid(np.diag(COARSE_WEIGHTS), COARSE_LEVEL, centre, how="coarse")
-        )
-        # A start inside the coarse ellipsoid goes to the target from the guess directly.
-        warm = (
-            None
-            if coarse.already_reached
-            else solve_min_time(coarse, guess, tf_max=tf_max, max_iter=DIRECT_MAX_ITER)
-        )
-    start_from = warm if warm is not None and warm.success else guess
-    direct = solve_min_time(problem, guess=start_from, tf_max=tf_max, max_iter=DIRECT_MAX_ITER)
+    direct = direct_to_target(problem, guess, warm)
     feedback = dataclasses.replace(guess, tf=math.nan)
     refine_options.setdefault("field_samples", 0)
     optimal = refine(
