@@ -30,7 +30,7 @@ import casadi as ca
 import numpy as np
 
 from .caching import model_cache
-from .dynamics import Acrobot, ControlAffineModel
+from .dynamics import Acrobot, ControlAffineModel, make_acrobot
 
 __all__ = [
     "TARGETS",
@@ -218,7 +218,8 @@ class TargetModel:
 def base_model(model: ControlAffineModel) -> ControlAffineModel:
     """The model without a target of its own (``model`` itself when it carries none)."""
     if isinstance(model, TargetAcrobot):
-        return Acrobot(params=model.params, functions=model.functions, nx=model.nx)
+        # The cached instance of these parameters (the one make_acrobot gives everywhere).
+        return make_acrobot(model.params, compiled=model.compiled is not None)
     if isinstance(model, TargetModel):
         return model.base
     return model
