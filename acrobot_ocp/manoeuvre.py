@@ -203,6 +203,13 @@ class BalanceComparison:
 
         return plot_balance(self, fig=fig)
 
+    def animate(self, path: Any, target: str | None = None, **options: Any) -> Any:
+        """GIF of the optimal swing-up to ``target`` (default the primary one), see
+        :func:`acrobot_ocp.plots.balance.animate_manoeuvre`."""
+        from .plots.balance import animate_manoeuvre
+
+        return animate_manoeuvre(self.optimal[target or self.target], path, **options)
+
 
 def feedback_manoeuvre(
     problem: Problem, estimate: CatchEstimate, max_time: float = 300.0, t_balance: float = 30.0

@@ -79,7 +79,7 @@ def _balance_case(name: str):
 @pytest.mark.parametrize(
     "name, target", [("balance_spong_weak", "upright"), ("balance_gymnasium_weak", "catch")]
 )
-def test_weak_torque_presets_end_optimal(name, target):
+def test_weak_torque_presets_end_optimal(name, target, tmp_path):
     """Spong's acrobot with beta = 6 N m to the upright point, the Gymnasium acrobot with
     beta = 4 N m to the catch set: a PMP-verified strict local minimum, and the saturated LQR
     balances from its end state."""
@@ -95,3 +95,7 @@ def test_weak_torque_presets_end_optimal(name, target):
     assert man.time_to_balance is not None and man.time_to_balance >= man.tf
     g = problem.S(man.end_state)
     assert np.max(np.abs(g)) <= 1e-8  # on the target: the point, or the boundary V = rho
+    from acrobot_ocp.plots.balance import animate_manoeuvre
+
+    gif = animate_manoeuvre(man, tmp_path / "optimal.gif", fps=4, t_max=1.0, dpi=30)
+    assert gif.stat().st_size > 0

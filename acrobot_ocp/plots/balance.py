@@ -3,6 +3,9 @@ time-optimal swing-ups to the balance targets."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -11,7 +14,7 @@ from matplotlib.figure import Figure
 from ..balance import wrap_angles
 from ._base import _figure
 
-__all__ = ["plot_balance"]
+__all__ = ["animate_manoeuvre", "plot_balance"]
 
 
 def _series(comparison: Any) -> list[tuple[str, np.ndarray, np.ndarray, float | None]]:
@@ -67,3 +70,45 @@ def plot_balance(comparison: Any, fig: Figure | None = None) -> Figure:
     axes[0].set_title(f"{name}: swing-up to balance")
     fig.tight_layout()
     return fig
+
+
+@dataclass(frozen=True)
+class _Sampled:
+    """A sampled trajectory with what :func:`~acrobot_ocp.plots.trajectory.animate` reads."""
+
+    problem: Any
+    t: np.ndarray
+    z: np.ndarray
+    u: np.ndarray
+    phase: str
+
+    @property
+    def t_end(self) -> float:
+        return float(self.t[-1])
+
+    def sample(self, ts: np.ndarray) -> np.ndarray:
+        return np.column_stack([np.interp(ts, self.t, self.z[:, k]) for k in range(4)])
+
+    def control(self, ts: np.ndarray) -> np.ndarray:
+        idx = np.clip(np.searchsorted(self.t, ts, side="right") - 1, 0, len(self.u) - 1)
+        return np.asarray(self.u, dtype=float)[idx]
+
+    def arc_at(self, _t: float) -> Any:
+        return SimpleNamespace(phase=self.phase)
+
+
+def animate_manoeuvre(manoeuvre: Any, path: str | Path, **options: Any) -> Path:
+    """GIF of the time-optimal swing-up of an :class:`~acrobot_ocp.manoeuvre.OptimalManoeuvre`.
+
+    ``options`` go to :func:`~acrobot_ocp.plots.trajectory.animate` (``fps``, ``speed``, ...).
+    Raises ``ValueError`` when the manoeuvre has no refined trajectory.
+    """
+    from .trajectory import animate
+
+    opt = manoeuvre.optimal
+    if opt is None or opt.trajectory is None:
+        raise ValueError("the manoeuvre has no refined trajectory to animate")
+    tr = opt.trajectory
+    kind = manoeuvre.problem.terminal_set.kind
+    sampled = _Sampled(manoeuvre.problem, tr.t, tr.z, tr.u, f"optimal to {kind}")
+    return Path(animate(sampled, path, **options))
