@@ -52,6 +52,12 @@ def test_feedback_not_caught_within_a_short_time(case1):
     assert out["feedback"]["catch_time"] is None
     assert out["optimal"]["tf"] is None and out["optimal"]["time_to_balance"] is None
     assert comparison.plot() is not None
+    from acrobot_ocp.cli.balance import balance_row, with_target
+
+    row = balance_row(comparison)
+    assert row.split()[:2] == [case1.name, "catch"] and "not caught" in row
+    assert row.rstrip().endswith("failed")
+    assert [p.target for p in with_target([case1], "upright")] == ["upright"]
 
 
 @pytest.mark.heavy
