@@ -1,4 +1,4 @@
-"""The swing-up problem: model, initial state, torque bound, target surface, solver settings.
+"""The swing-up problem: model, initial state, torque bound, target set, solver settings.
 
 A :class:`Problem` is immutable input to every method (``simulate(problem)``,
 ``solve_min_time(problem)``, ``verify(problem, ...)``). Problem files (``problems/*.toml``) and
@@ -260,7 +260,8 @@ class Problem:
     def already_reached(self) -> bool:
         """``z0`` lies on the target or beyond it: ``S(z0) >= 0``, the minimum time is 0.
 
-        For a vector terminal constraint (a target point), ``g(z0) = 0``.
+        For the catch set ``g = rho - V >= 0`` means inside it; for a vector terminal
+        constraint (a target point), ``g(z0) = 0``.
         """
         value = np.asarray(self.S(self.z0), dtype=float)
         return bool(value >= 0.0) if value.size == 1 else bool(np.all(value == 0.0))
