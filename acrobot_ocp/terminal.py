@@ -74,7 +74,8 @@ class Target:
     P : tuple of tuple of float
         The positive definite matrix of ``"catch"`` (``nx x nx``); empty otherwise.
     rho : float
-        The level of ``"catch"``; ``nan`` otherwise.
+        The level of ``"catch"``; 0 otherwise (a number that equals itself: targets key the
+        solver caches).
     how : str
         How ``center`` and ``rho`` were obtained (stated in reports).
     """
@@ -82,7 +83,7 @@ class Target:
     kind: str = "energy"
     center: tuple[float, ...] = ()
     P: tuple[tuple[float, ...], ...] = ()
-    rho: float = math.nan
+    rho: float = 0.0
     how: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:
