@@ -106,6 +106,7 @@ def _problem_from_description(desc: Mapping[str, Any]) -> Problem:
         delta=desc["delta"],
         name=desc["name"],
         settings=desc.get("settings", {}),
+        target=desc.get("target", "energy"),
     )
 
 

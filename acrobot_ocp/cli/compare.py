@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from .balance import add_target_option, run_balance, with_target
 from .common import Session, add_figure_format, int_at_least, non_negative_int, say, use_agg
 
 __all__ = ["add_compare", "run_compare"]
@@ -38,6 +39,7 @@ def add_compare(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", metavar="FILE", help="write the comparison as JSON")
     p.add_argument("--out", metavar="DIR", help="write one comparison figure per case")
     add_figure_format(p)
+    add_target_option(p)
 
 
 def run_compare(args: argparse.Namespace, session: Session) -> int:
@@ -46,10 +48,16 @@ def run_compare(args: argparse.Namespace, session: Session) -> int:
     from .solve import check_not_reached, with_direct_settings
 
     problems, intervals = [], {}
-    for problem in load_problems(args.problems or ["table1.toml"]):
+    loaded = with_target(load_problems(args.problems or ["table1.toml"]), args.target)
+    for problem in loaded:
         problem, intervals[problem.name] = with_direct_settings(problem, args.N)
         check_not_reached(problem)
         problems.append(problem)
+    if any(p.terminal_set.kind != "energy" for p in problems):
+        # A balance target: the whole manoeuvre (energy law, coast and catch against the
+        # time-optimal swing-ups to the catch set and to the upright point).
+        session.settings = {"optimal": {"seed": args.seed}, "target": args.target}
+        return run_balance(problems, session, seed=args.seed)
     from ..compare import Comparison, compare_case  # the solvers, once the input is good
 
     # The values used: one N for every case, or the N of each case (from its file).

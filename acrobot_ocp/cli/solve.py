@@ -13,12 +13,19 @@ __all__ = ["add_solve", "check_not_reached", "run_solve", "with_direct_settings"
 def check_not_reached(problem: Any) -> None:
     """Refuse a problem whose initial state already lies on or beyond the target surface:
     its minimum time is 0, and there is nothing to solve."""
-    s0 = float(problem.S(problem.z0))
-    if s0 >= 0.0:
+    if not problem.already_reached:
+        return
+    import numpy as np
+
+    value = np.asarray(problem.S(problem.z0), dtype=float).reshape(-1)
+    if value.size == 1 and getattr(problem.terminal_set, "kind", "energy") == "energy":
         raise CliError(
             f"{problem.name}: the target is already reached at z0 (S(z0) = Ehat + eps = "
-            f"{s0:.6g} J >= 0): the minimum time is tf = 0"
+            f"{value[0]:.6g} J >= 0): the minimum time is tf = 0"
         )
+    raise CliError(
+        f"{problem.name}: the target is already reached at z0: the minimum time is tf = 0"
+    )
 
 
 def with_direct_settings(problem: Any, N: int | None) -> tuple[Any, int]:

@@ -3,10 +3,12 @@
 
 One module per kind of result: :mod:`.pmp`, :mod:`.trajectory` (with the animation),
 :mod:`.solutions` (comparison, direct, optimal), :mod:`.sweep` (sweep tables, the field of
-extremals); every figure is importable from ``acrobot_ocp.plots``.
+extremals), :mod:`.balance` (the whole manoeuvre to balance); every figure is importable
+from ``acrobot_ocp.plots``.
 """
 
 from ._base import _figure
+from .balance import animate_manoeuvre, plot_balance
 from .pmp import plot_hamiltonian, plot_switching
 from .solutions import plot_comparison, plot_ocp, plot_optimal
 from .sweep import plot_extremal_field, plot_gap_heatmap, plot_gap_vs_beta, plot_switch_histogram
@@ -15,6 +17,8 @@ from .trajectory import animate, plot_trajectory
 __all__ = [
     "_figure",
     "animate",
+    "animate_manoeuvre",
+    "plot_balance",
     "plot_comparison",
     "plot_extremal_field",
     "plot_gap_heatmap",
