@@ -70,8 +70,8 @@ def main(quick: bool = False, processes: int | None = None, suite: str = "short"
     suites = ["table1.toml"] if quick else SUITES[suite]
     timing_rows, answer_rows = [], []
     totals, refines, chain_no_direct = [], [], []
-    for suite in suites:
-        for problem in load_problems([suite]):
+    for suite_file in suites:
+        for problem in load_problems([suite_file]):
             fb, direct, res, stages, total, t_refine = _case(problem, processes)
             totals.append(total)
             refines.append(t_refine)
@@ -80,7 +80,7 @@ def main(quick: bool = False, processes: int | None = None, suite: str = "short"
                 [problem.name, total, *(stages.get(s, 0.0) for s in STAGES),
                  t_refine / stages["direct"]]
             )  # fmt: skip
-            if suite == "table1.toml" or quick:
+            if suite_file == "table1.toml" or quick:
                 pmp = res.pmp.max_residual if res.pmp is not None else float("nan")
                 answer_rows.append(
                     [

@@ -454,7 +454,9 @@ def _final_checks(
         )  # fmt: skip
         return abs(fine2.tf - sto.tf) if fine2.success else math.nan
 
-    if not (settings.check_doubling and sto is not None and sto.success):
+    # A multiple-shooting answer (converged_ms) is on the accurate grid because the single
+    # flow cannot resolve g there: halving its steps asks the same of the single flow again.
+    if not (settings.check_doubling and sto is not None and sto.status == "converged"):
         return pmp_check(), math.nan
     beside = checks if settings.verify_pmp and a.controls else Serial()
     both: tuple[PMPReport | None, tuple[float, float]] = beside.side_by_side(
