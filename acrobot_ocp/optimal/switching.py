@@ -12,7 +12,6 @@ system polishes the result on the accurate grid.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -36,6 +35,7 @@ from .flow import (
     sto_gradient,
     sto_hessian,
 )
+from .kkt import kkt_newton
 from .multiple_shooting import (
     MS_HORIZON,
     Layout,
@@ -45,6 +45,7 @@ from .multiple_shooting import (
     solve_in_box_ms,
 )
 from .result import SwitchingTimeSolution
+from .structure_edits import clean_structure, first_crossing
 
 __all__ = [
     "IPOPT_OK",
@@ -123,136 +124,6 @@ def _solve_in_box(
         on_box,
         float(np.max(np.abs(np.array(sol["g"])))),
     )
-
-
-def clean_structure(
-    controls: Floats, durations: Floats, tiny: float
-) -> tuple[list[float], list[float], int]:
-    """Drop arcs shorter than ``tiny`` and merge neighbours with the same control."""
-    out_u: list[float] = []
-    out_d: list[float] = []
-    removed = 0
-    for u, d in zip(controls, durations, strict=True):
-        if d <= tiny:
-            removed += 1
-            continue
-        if out_u and out_u[-1] == u:
-            out_d[-1] += d
-            removed += 1
-        else:
-            out_u.append(float(u))
-            out_d.append(float(d))
-    return out_u, out_d, removed
-
-
-def _first_crossing(
-    problem: Problem,
-    controls: Floats,
-    durations: Floats,
-    h_max: float,
-    stages: int,
-    arc_starts: Sequence[np.ndarray] | None = None,
-) -> tuple[list[float], list[float]] | None:
-    """For a scalar terminal surface: the arcs up to an earlier crossing of ``g = 0``, or None.
-
-    The minimum-time problem asks for the first arrival on the surface; an extremal of the
-    switching-time problem that crosses it earlier is not a candidate (a shorter one exists).
-    ``arc_starts``: the state at the start of every arc (a multiple-shooting solution's),
-    from which each arc is integrated instead of chaining the arcs from ``z0``; over a long
-    horizon the chained flow of a coarse grid drifts from the solution and would cross
-    where the solution does not.
-    """
-    g_fun, ng = terminal_constraint(problem.model, problem.eps)
-    if ng != 1:
-        return None
-    z = np.asarray(problem.z0, dtype=float)
-    if float(g_fun(z)) >= 0.0:
-        return None
-    t_total = float(np.sum(durations))
-    elapsed = 0.0
-    for k, (u, d) in enumerate(zip(controls, durations, strict=True)):
-        if arc_starts is not None:
-            z = np.asarray(arc_starts[k], dtype=float)
-        n = steps_for([d], h_max)[0]
-        nodes = np.array(arc_flow(problem.model, n, False, stages, True)(z, d, u))
-        gs = np.array(g_fun(nodes)).reshape(-1)
-        hit = np.nonzero(gs >= 0.0)[0]
-        if hit.size:
-            j = int(hit[0])
-            t_hit = elapsed + (j + 1) * d / n
-            if t_hit < t_total - max(2.0 * h_max, 1e-6 * t_total):
-                g_prev = float(g_fun(z)) if j == 0 else gs[j - 1]
-                frac = g_prev / (g_prev - gs[j]) if gs[j] != g_prev else 1.0
-                cut = (j + frac) * d / n
-                return [*controls[:k], u], [*durations[:k], max(cut, 1e-6)]
-            return None
-        z = nodes[:, -1]
-        elapsed += d
-    return None
-
-
-def kkt_newton(
-    problem: Problem,
-    controls: Floats,
-    d0: np.ndarray,
-    nu0: np.ndarray,
-    steps: tuple[int, ...],
-    stages: int,
-    *,
-    hess_steps: tuple[int, ...] | None = None,
-    tol: float = 1e-12,
-    max_iter: int = 12,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, float, float, str]:
-    """Newton (chord) iteration on the KKT system of the switching-time problem.
-
-    ``F = (1 + (dg/dd)^T nu, g) = 0`` with the matrix ``[[H, A^T], [A, 0]]``; the Hessian
-    ``H`` is evaluated once (on ``hess_steps``, which may be coarser: near the solution a
-    Hessian with a relative error e gives a contraction factor ~e, and e ~ 2e-4 on the default
-    search grid), the gradient ``A`` and ``g`` at every iterate with the accurate ``steps``.
-
-    Returns ``d, nu, H, iterations, max|g|, max|stationarity|, status``.
-    """
-    p_controls = [float(u) for u in controls]
-    d, nu = np.asarray(d0, dtype=float).copy(), np.asarray(nu0, dtype=float).copy()
-    m, ng = d.size, nu.size
-    Hm = sto_hessian(
-        problem, p_controls, d, nu, steps if hess_steps is None else hess_steps, stages
-    )
-
-    def residual(d: np.ndarray, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        g, A, _ = sto_gradient(problem, p_controls, d, steps, stages)
-        return np.concatenate([1.0 + A.T @ nu, g]), A
-
-    F, A = residual(d, nu)
-    best = float(np.max(np.abs(F)))
-    status = "max_iter"
-    it = 0
-    for it in range(1, max_iter + 1):
-        if best <= tol:
-            status, it = "converged", it - 1
-            break
-        K = np.block([[Hm, A.T], [A, np.zeros((ng, ng))]])
-        try:
-            delta = np.linalg.solve(K, -F)
-        except np.linalg.LinAlgError:
-            status = "singular"
-            break
-        d_new, nu_new = d + delta[:m], nu + delta[m:]
-        if np.any(d_new <= 0.0):
-            status = "left_bounds"
-            break
-        F_new, A_new = residual(d_new, nu_new)
-        r_new = float(np.max(np.abs(F_new)))
-        if not np.isfinite(r_new) or r_new >= best:
-            status = "converged" if best <= 1e3 * tol else "stalled"
-            break
-        d, nu, F, A, best = d_new, nu_new, F_new, A_new, r_new
-    else:
-        if best <= tol:
-            status = "converged"
-    g_res = float(np.max(np.abs(F[m:])))
-    st_res = float(np.max(np.abs(F[:m])))
-    return d, nu, Hm, it, g_res, st_res, status
 
 
 def solve_switching_times(
@@ -391,21 +262,27 @@ class _Rounds:
     ms_violation: float | None = None  # max |constraint| of a last round by multiple shooting
     anchors: tuple[np.ndarray, np.ndarray] | None = None  # states known near the start
 
+    def _has_nodes(self) -> bool:
+        """A multiple-shooting solve left node states that belong to the current structure."""
+        return (
+            self.layout is not None
+            and self.states is not None
+            and len(self.layout.segments) == len(self.controls)
+        )
+
     def arc_starts(self, z0: np.ndarray) -> list[np.ndarray] | None:
-        """The state at every arc's start from the last multiple-shooting solve, else None."""
-        if self.layout is None or self.states is None or self.ms_violation is None:
+        """The state at every arc's start from the last round, if it shot multiply."""
+        if not self._has_nodes() or self.ms_violation is None:
             return None
-        if len(self.layout.segments) != len(self.controls):
-            return None
+        assert self.layout is not None and self.states is not None
         first = np.cumsum(self.layout.segments)[:-1] - 1  # the node where arc k + 1 starts
         return [np.asarray(z0, dtype=float), *self.states[first]]
 
     def nodes(self) -> tuple[np.ndarray, np.ndarray] | None:
         """The last multiple-shooting solve's node times and states, else the anchors."""
-        if self.layout is None or self.states is None:
+        if not self._has_nodes():
             return self.anchors
-        if len(self.layout.segments) != len(self.controls):
-            return self.anchors  # the structure changed after the solve
+        assert self.layout is not None and self.states is not None
         return node_times(self.d_sol, self.layout), self.states
 
 
@@ -505,7 +382,7 @@ def _search_rounds(
             s.controls, s.ds, stale = new_u, new_d, True
             continue
         starts = s.arc_starts(problem.z0)
-        cut = _first_crossing(problem, s.controls, s.d_sol, h_search, stages, starts)
+        cut = first_crossing(problem, s.controls, s.d_sol, h_search, stages, starts)
         if cut is not None:
             s.notes.append(f"crossed g = 0 early: truncated to {len(cut[0])} arc(s)")
             s.removed += len(s.controls) - len(cut[0])
@@ -633,13 +510,17 @@ def _solution(
     resid = float(np.max(np.abs(g)))
     kkt = float(np.max(np.abs(1.0 + A.T @ s.nu)))
     success = s.status in ("converged", "converged_ms") or s.status in IPOPT_OK
-    if s.ms_violation is not None and (s.status in IPOPT_OK or s.status == "converged_ms"):
-        # A multiple-shooting search result: its own constraints are the measure. The single
-        # flow from z0 amplifies the difference of the two grids by the horizon's sensitivity
-        # (to 1e-6 over 10 s), which the accurate polish removes.
-        resid, kkt = s.ms_violation, 0.0
+    ms_violation = s.ms_violation if success else None
+    shot_multiply = ms_violation is not None
+    if ms_violation is not None:
+        # A multiple-shooting result: its own constraints are the measure, and IPOPT's (or
+        # the accurate solve's) convergence stands for the KKT test. The single flow from z0
+        # amplifies the difference of the grids by the horizon's sensitivity (to 1e-6 over
+        # 10 s); |KKT| below is that flow's, reported but not tested.
+        resid = ms_violation
         s.notes.append("multiple shooting: |g| is the largest node or terminal violation")
-    success = success and resid <= 1e-8 and kkt <= 1e-6 and bool(np.all(s.d_sol > 0.0))
+    success = success and resid <= 1e-8 and (shot_multiply or kkt <= 1e-6)
+    success = success and bool(np.all(s.d_sol > 0.0))
     msg = (
         f"{s.status}: {len(s.controls)} arcs, tf = {np.sum(s.d_sol):.12g} s, |g| = {resid:.1e}, "
         f"|KKT| = {kkt:.1e}"
