@@ -11,7 +11,12 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["IpoptOptions", "ipopt_options", "switching_time_ipopt_options"]
+__all__ = [
+    "IpoptOptions",
+    "ipopt_options",
+    "multiple_shooting_ipopt_options",
+    "switching_time_ipopt_options",
+]
 
 #: IPOPT options as a sorted tuple of ``(name, value)`` pairs.
 IpoptOptions = tuple[tuple[str, Any], ...]
@@ -91,4 +96,16 @@ def switching_time_ipopt_options(tol: float, max_iter: int) -> IpoptOptions:
         # Durations are all seconds of similar size: no automatic gradient scaling.
         nlp_scaling_method="none",
     )
+    return tuple(sorted(opts.items()))
+
+
+def multiple_shooting_ipopt_options(tol: float, max_iter: int) -> IpoptOptions:
+    """IPOPT options of the multiple-shooting switching-time problem: the exact Hessian (the
+    node states make the problem sparse and each constraint mildly non-linear, where a
+    quasi-Newton Hessian stalls) and the adaptive barrier.
+
+    ``acceptable_tol`` is ``1e3 tol``, as for the single-shooting problem.
+    """
+    opts = _common(tol, int(max_iter))
+    opts.update(acceptable_tol=1e3 * tol, mu_strategy="adaptive")
     return tuple(sorted(opts.items()))

@@ -26,6 +26,7 @@ import numpy as np
 from ..caching import model_cache
 from ..dynamics import ControlAffineModel
 from ..interrupts import check_interrupted
+from ..ipopt import multiple_shooting_ipopt_options
 from ..problem import Problem
 from ..terminal import terminal_constraint
 from .flow import Floats, arc_flow, steps_for
@@ -116,24 +117,6 @@ def node_states(
     return np.array(out[:-1]).reshape(-1, int(problem.model.nx))
 
 
-def _ms_ipopt(tol: float, max_iter: int) -> tuple[tuple[str, Any], ...]:
-    """IPOPT with the exact Hessian: the node states make the problem sparse and each
-    constraint mildly non-linear, where a quasi-Newton Hessian stalls."""
-    return tuple(
-        sorted(
-            {
-                "print_level": 0,
-                "sb": "yes",
-                "tol": tol,
-                "constr_viol_tol": tol,
-                "acceptable_tol": 1e3 * tol,
-                "max_iter": int(max_iter),
-                "mu_strategy": "adaptive",
-            }.items()
-        )
-    )
-
-
 @model_cache(maxsize=128)
 def _ms_solver(
     model: ControlAffineModel, eps: float, layout: Layout, stages: int, ipopt: tuple
@@ -194,7 +177,7 @@ def solve_in_box_ms(
     if trust is not None:
         radius = trust * (centre + 0.2 * centre.sum() / centre.size)
         lb, ub = np.maximum(centre - radius, 0.0), centre + radius
-    ipopt = _ms_ipopt(tol, min(max_iter, MS_MAX_ITER))
+    ipopt = multiple_shooting_ipopt_options(tol, min(max_iter, MS_MAX_ITER))
     solver = _ms_solver(problem.model, float(problem.eps), layout, stages, ipopt)
     sol = solver(
         x0=np.concatenate([centre, S0.reshape(-1)]),
