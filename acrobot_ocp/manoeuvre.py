@@ -30,7 +30,7 @@ from .balance import LQRBalance, lqr_design
 from .dynamics import Acrobot
 from .problem import Problem
 from .roa import CatchEstimate, catch_level, time_to_balance
-from .terminal import TARGETS, Target
+from .terminal import Target, check_target_name
 
 __all__ = ["BalanceComparison", "FeedbackManoeuvre", "OptimalManoeuvre", "compare_balance"]
 
@@ -335,8 +335,7 @@ def compare_balance(
     primary = problem.target if isinstance(problem.target, str) else problem.terminal_set.kind
     names = list(targets) if targets is not None else _default_targets(primary)
     for name in names:
-        if name not in TARGETS:
-            raise ValueError(f"unknown target {name!r}; allowed: {', '.join(TARGETS)}")
+        check_target_name(name)
     opts = problem.options("feedback")
     estimate = catch_level(_acrobot(problem), problem.beta, opts.Q, opts.R)
     feedback = feedback_manoeuvre(problem, estimate, max_time, t_balance)

@@ -31,6 +31,7 @@ import numpy as np
 
 from .caching import model_cache
 from .dynamics import Acrobot, ControlAffineModel, make_acrobot
+from .target_names import TARGETS, check_target_name
 
 __all__ = [
     "TARGETS",
@@ -45,16 +46,6 @@ __all__ = [
     "terminal_jacobian",
     "with_target",
 ]
-
-#: The terminal sets a problem may ask for.
-TARGETS = ("energy", "upright", "catch")
-
-
-def check_target_name(name: object) -> str:
-    """``name`` when it is one of :data:`TARGETS`; a one-line ``ValueError`` naming it else."""
-    if not isinstance(name, str) or name not in TARGETS:
-        raise ValueError(f"unknown target {name!r}; allowed: {', '.join(TARGETS)}")
-    return name
 
 
 def _floats(values: object) -> tuple[float, ...]:

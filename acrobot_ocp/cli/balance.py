@@ -23,7 +23,7 @@ _HEADER = (
 
 def add_target_option(parser: argparse.ArgumentParser) -> None:
     """``--target {energy,upright,catch}``: the terminal set, overriding the files'."""
-    from ..terminal import TARGETS
+    from ..target_names import TARGETS  # not terminal: --help must not import CasADi
 
     parser.add_argument(
         "--target",
