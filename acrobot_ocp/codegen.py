@@ -39,7 +39,8 @@ import numpy as np
 import sympy as sp
 
 from .caching import model_cache
-from .model import SymbolicModel, derivation_key, derive, load_entry, store_entry
+from .disk_cache import cache_dir, find_cached, read_entry, store_entry
+from .model import SymbolicModel, derivation_key, derive
 from .params import AcrobotParams
 
 __all__ = [
@@ -67,15 +68,6 @@ _CASADI_MATH = {
     "Abs": ca.fabs,
     "pi": np.pi,
 }
-
-
-def cache_dir() -> Path:
-    """Directory of the compiled-C cache (``$ACROBOT_OCP_CACHE`` or ``~/.cache/acrobot_ocp``)."""
-    env = os.environ.get("ACROBOT_OCP_CACHE")
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "acrobot_ocp"
 
 
 def _sources(model: SymbolicModel) -> dict[str, tuple[sp.Matrix, bool]]:
@@ -109,7 +101,8 @@ def _printed_path() -> tuple[Path, str]:
 def _printed() -> dict[tuple[str, str], str]:
     printed = _PRINTED[0]
     if printed is None:
-        stored = load_entry(*_printed_path())
+        path, key = _printed_path()
+        stored = read_entry(path.name, key)
         printed = _PRINTED[0] = dict(stored) if isinstance(stored, dict) else {}
     return printed
 
@@ -312,7 +305,8 @@ def compile_functions(
         the model parameters as an input (:func:`parametric_functions`) give one library
         for every model.
     directory : Path, optional
-        Cache directory; default :func:`cache_dir`.
+        Cache directory; default the user cache (:func:`cache_dir`), where a library is also
+        found in the prebuilt cache of an installed wheel (see :mod:`acrobot_ocp.disk_cache`).
     tag : str
         Prefix of the library name.
     optimization : str
@@ -330,6 +324,7 @@ def compile_functions(
     if cc is None:
         warnings.warn("no C compiler found: using the uncompiled functions", stacklevel=2)
         return None
+    explicit = directory
     directory = Path(directory) if directory is not None else cache_dir()
     # Everything that changes the library: the code (serialised functions), the generator,
     # the compiler and its flags, the machine.
@@ -349,6 +344,8 @@ def compile_functions(
         digest.update(functions[name].serialize().encode())
     key = digest.hexdigest()[:16]
     lib = directory / f"{tag}_{key}.so"
+    if explicit is None:  # the user cache, else the library an installed wheel ships
+        lib = find_cached(lib.name) or lib
     if not lib.exists():
         directory.mkdir(parents=True, exist_ok=True)
         # One compiler per library at a time: the workers of a process pool starting on an

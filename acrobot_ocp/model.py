@@ -11,25 +11,22 @@ by an invertible change of parameters, in the paper's constants ``c1 .. c5``; th
 model substitutes the values of :class:`~acrobot_ocp.params.AcrobotParams`.
 
 The derivation takes seconds of symbolic work, so its result is also kept on disk, beside the
-compiled code (:func:`~acrobot_ocp.codegen.cache_dir`), under a key of everything it depends
+compiled code (:mod:`acrobot_ocp.disk_cache`), under a key of everything it depends
 on (:func:`derivation_key`); see :func:`cached_derivation`.
 """
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import importlib.metadata
-import os
-import pickle
 import sys
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import sympy as sp
 
 from .caching import model_cache
+from .disk_cache import cache_dir, load_entry, read_entry, store_entry
 
 __all__ = [
     "SymbolicModel",
@@ -210,37 +207,6 @@ def derivation_key() -> str:
     return digest.hexdigest()[:16]
 
 
-def load_entry(path: Path, key: str) -> object | None:
-    """The value stored by :func:`store_entry` under ``key``, or ``None`` when the file is
-    missing, damaged, or holds another key: a cache entry is used only when it checks out."""
-    try:
-        data = path.read_bytes()
-        digest, payload = data[:32], data[32:]
-        if hashlib.sha256(payload).digest() != digest:
-            return None
-        stored_key, value = pickle.loads(payload)
-    except Exception:  # any damage (truncated, unreadable, foreign pickle) means: rebuild
-        return None
-    return value if stored_key == key else None
-
-
-def store_entry(path: Path, key: str, value: object) -> None:
-    """Write ``value`` under ``key`` atomically (a reader sees the old file or the new one,
-    never half of one); a cache that cannot be written is skipped silently."""
-    payload = pickle.dumps((key, value), protocol=pickle.HIGHEST_PROTOCOL)
-    tmp = None
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(hashlib.sha256(payload).digest() + payload)
-        os.replace(tmp, path)
-    except OSError:  # a read-only or full cache directory: the next run derives again
-        if tmp is not None:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-
-
 _DERIVATIONS = [0]
 
 
@@ -256,21 +222,21 @@ def cached_derivation(directory: Path | None = None) -> SymbolicModel:
     Parameters
     ----------
     directory : Path, optional
-        Cache directory; default :func:`~acrobot_ocp.codegen.cache_dir`. The entry is named by
-        :func:`derivation_key`; a damaged entry, or one of another key, is derived again and
-        replaced, never used.
+        Cache directory; default the user cache, then the prebuilt cache of an installed wheel
+        (see :mod:`acrobot_ocp.disk_cache`). The entry is named by :func:`derivation_key`; a
+        damaged entry, or one of another key, is derived again and replaced, never used.
     """
-    if directory is None:
-        from .codegen import cache_dir  # deferred: codegen imports this module
-
-        directory = cache_dir()
     key = derivation_key()
-    path = Path(directory) / f"derivation_{key}.pickle"
-    model = load_entry(path, key)
+    name = f"derivation_{key}.pickle"
+    if directory is None:
+        model = read_entry(name, key)
+        directory = cache_dir()
+    else:
+        model = load_entry(Path(directory) / name, key)
     if isinstance(model, SymbolicModel):
         return model
     model = _derive()
-    store_entry(path, key, model)
+    store_entry(Path(directory) / name, key, model)
     return model
 
 

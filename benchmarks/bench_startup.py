@@ -3,8 +3,12 @@
 Every figure is the wall time of a fresh ``acrobot-ocp`` process (what a user waits for),
 as a median over repeats, against a baseline measured in the same run:
 
-* ``compare`` on an empty compiled-C cache against the same on a warm cache: what the first
-  run on a machine pays for compiling;
+* ``compare`` on an empty user cache with the prebuilt cache that an installed wheel carries
+  (made here as the wheel's build hook makes it, by ``python -m acrobot_ocp.prebuild``)
+  against the same on a warm user cache: what the first run after ``pip install`` pays; and
+  the same without a prebuilt cache (an editable install, or a build without a compiler),
+  which compiles at run time;
+* the prebuild itself, which ``pip install`` runs once;
 * ``compare`` on a never-seen parameter set (a model file with a new ``m2`` each repeat)
   against the default preset, both on a warm cache: the compiled code takes the parameters as
   an input, so a new model should compile nothing;
@@ -12,9 +16,10 @@ as a median over repeats, against a baseline measured in the same run:
 * ``acrobot-ocp solve`` on a problem file with an input error (a ``z0`` of length 3) against
   the same baseline: a bad file must be answered before the model is built.
 
-Each cache is a private temporary folder (``ACROBOT_OCP_CACHE``), so the user's cache is
-neither used nor touched. Run ``python benchmarks/bench_startup.py`` (several minutes: every
-``compare`` solves the problem from scratch) or ``--quick`` (one repeat each).
+Each cache is a private temporary folder (``ACROBOT_OCP_CACHE``, ``ACROBOT_OCP_PREBUILT``),
+so the user's cache is neither used nor touched. Run ``python benchmarks/bench_startup.py``
+(several minutes: every ``compare`` solves the problem from scratch) or ``--quick`` (one
+repeat each).
 """
 
 from __future__ import annotations
@@ -45,10 +50,18 @@ def _cli() -> list[str]:
     return [exe] if exe else [sys.executable, "-c", "from acrobot_ocp.cli import main; main()"]
 
 
-def _run(argv: Sequence[str], cache: Path, *, fails: bool = False) -> float:
-    """Wall time of one fresh process; an exit status other than the expected one (zero, or
+def _run(
+    argv: Sequence[str], cache: Path, *, prebuilt: Path | None = None, fails: bool = False
+) -> float:
+    """Wall time of one fresh process on the user cache ``cache`` and the prebuilt cache
+    ``prebuilt`` (none by default); an exit status other than the expected one (zero, or
     non-zero when ``fails``) stops the benchmark with the process's output."""
-    env = {**os.environ, "ACROBOT_OCP_CACHE": str(cache), "PYTHONPATH": str(ROOT)}
+    env = {
+        **os.environ,
+        "ACROBOT_OCP_CACHE": str(cache),
+        "ACROBOT_OCP_PREBUILT": str(prebuilt or ""),
+        "PYTHONPATH": str(ROOT),
+    }
     start = time.perf_counter()
     proc = subprocess.run(argv, env=env, capture_output=True, text=True, check=False)
     elapsed = time.perf_counter() - start
@@ -84,11 +97,19 @@ def main(quick: bool = False) -> str:
         tmp_path = Path(tmp)
         warm = tmp_path / "warm_cache"
         compare = [*cli, "compare", str(PROBLEM)]
+        prebuilt = tmp_path / "prebuilt"
+        prebuild = _run([sys.executable, "-m", "acrobot_ocp.prebuild", str(prebuilt)], prebuilt)
         _run(compare, warm)  # fills the warm cache
+        first = [_run(compare, tmp_path / f"first_{k}", prebuilt=prebuilt) for k in range(repeat)]
         cold = [_run(compare, tmp_path / f"empty_{k}") for k in range(repeat)]
         warm_times = [_run(compare, warm) for _ in range(repeat)]
-        rows.append(["compare, empty cache", _median(cold), "compare, warm cache"])
-        rows[-1] += [_median(warm_times), _median(cold) / _median(warm_times)]
+        w = _median(warm_times)
+        rows.append(["compare, empty cache, prebuilt", _median(first), "compare, warm cache"])
+        rows[-1] += [w, _median(first) / w]
+        rows.append(["compare, empty cache, no prebuilt", _median(cold), "compare, warm cache"])
+        rows[-1] += [w, _median(cold) / w]
+        rows.append(["prebuild (once, at pip install)", prebuild, "compare, warm cache"])
+        rows[-1] += [w, prebuild / w]
 
         new = [
             _run([*cli, "compare", str(_new_model_problem(tmp_path, rng))], warm)
