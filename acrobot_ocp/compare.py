@@ -23,7 +23,6 @@ from .interrupts import check_interrupted
 from .io import to_plain
 from .ocp import OCPResult, solve_min_time
 from .optimal import OptimalResult, refine
-from .parallel import Executor, default_processes, executor_for
 from .pmp import PMPReport, verify
 from .problem import Problem
 from .simulate import Trajectory, simulate
@@ -470,47 +469,18 @@ def run(
     N: int | None = None,
     seed: int = 0,
     on_case: Callable[[CaseComparison], None] | None = None,
-    executor: Executor | None = None,
 ) -> Comparison:
-    """:func:`compare_case` on every problem, the cases side by side in worker processes.
+    """:func:`compare_case` on every problem; ``on_case`` is called as each one finishes.
 
-    Parameters
-    ----------
-    problems : iterable of Problem
-    N, seed
-        As for :func:`compare_case`.
-    on_case : callable, optional
-        Called with each case as it finishes (in the order they finish), for a caller that
-        reports or saves each one at once.
-    executor : Executor, optional
-        How the cases run (:mod:`acrobot_ocp.parallel`); default forked processes, one per
-        usable core, where forking is safe. A case in a worker runs its own search in that
-        worker; the numbers are those of a serial run, which ``parallel.Serial()`` gives.
-
-    Returns
-    -------
-    Comparison
-        The cases in the order of ``problems``.
-
-    Notes
-    -----
     An interrupt recorded by :func:`acrobot_ocp.interrupts.catch_interrupts` stops the run
-    as soon as it is seen (the workers are stopped at once); the cases finished before it
-    have reached ``on_case``.
+    between two cases, even if a solver swallowed it.
     """
-    todo = list(problems)
-    if executor is None:
-        executor = executor_for(default_processes())
-    cases: dict[int, CaseComparison] = {}
-
-    def one(index: int) -> CaseComparison:
-        return compare_case(todo[index], N=N, seed=seed)
-
-    check_interrupted()
-    with executor.pool(one, len(todo)) as cases_of:
-        for index, case in cases_of.as_finished(range(len(todo))):
-            check_interrupted()  # a case of interrupted solves is not finished: never given
-            cases[index] = case
-            if on_case is not None:
-                on_case(case)
-    return Comparison(tuple(cases[i] for i in range(len(todo))))
+    cases = []
+    for problem in problems:
+        check_interrupted()
+        case = compare_case(problem, N=N, seed=seed)
+        check_interrupted()
+        if on_case is not None:
+            on_case(case)
+        cases.append(case)
+    return Comparison(tuple(cases))

@@ -16,7 +16,7 @@ library and every cached integrator built from them.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Hashable
+from collections.abc import Hashable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
@@ -107,11 +107,6 @@ class Acrobot:
     params: AcrobotParams
     functions: ModelFunctions = field(repr=False)
     nx: int = 4
-
-    def __reduce__(self) -> tuple[Callable[..., Acrobot], tuple[AcrobotParams, bool]]:
-        # A pure function of its parameters: pickled as them and rebuilt from the receiving
-        # process's model cache, so results can travel between processes.
-        return (_cached, self.cache_key)
 
     @property
     def cache_key(self) -> tuple[AcrobotParams, bool]:

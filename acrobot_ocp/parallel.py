@@ -7,8 +7,6 @@ chain) take an executor and call the same two operations whatever it is:
   that lives for several batches (the search's rounds). Forked workers inherit ``task``
   (any closure: models and compiled solvers cannot be pickled cheaply, a fork inherits them
   for free); only the jobs and the results are pickled. Results come back in the jobs' order.
-  Its ``as_finished(jobs)`` yields ``(index, result)`` as each job finishes instead, for a
-  caller that reports or saves each result as soon as it exists.
 - ``executor.side_by_side(here, there)``: ``(here(), there())``, ``there`` in a forked child.
 
 A task's result depends only on its job, so both strategies give the same numbers. Should a
@@ -169,8 +167,6 @@ class TaskMap(Protocol[J_contra, R]):
 
     def __call__(self, jobs: Sequence[J_contra]) -> list[R]: ...
 
-    def as_finished(self, jobs: Sequence[J_contra]) -> Iterator[tuple[int, R]]: ...
-
 
 class _InProcess(Generic[J, R]):
     """The map of :class:`Serial`: every job in this process."""
@@ -181,11 +177,6 @@ class _InProcess(Generic[J, R]):
 
     def __call__(self, jobs: Sequence[J]) -> list[R]:
         return [self.task(job) for job in jobs]
-
-    def as_finished(self, jobs: Sequence[J]) -> Iterator[tuple[int, R]]:
-        """``(index, task(job))`` for every job, as each one finishes."""
-        for index, job in enumerate(jobs):
-            yield index, self.task(job)
 
 
 def _serve(task: Callable[[Any], Any], conn: Connection, parent: int) -> None:
@@ -233,26 +224,7 @@ class _ForkedMap(_InProcess[J, R]):
         return super().__call__(jobs)
 
     def _in_workers(self, jobs: Sequence[J]) -> list[R]:
-        results = dict(self._finishing(jobs, {}))
-        return [results[i] for i in range(len(jobs))]
-
-    def as_finished(self, jobs: Sequence[J]) -> Iterator[tuple[int, R]]:
-        """``(index, task(job))`` for every job, as each one finishes, in the workers; should
-        a worker die, the jobs not yet finished run here."""
-        done: dict[int, R] = {}
-        if self._workers and len(jobs) > 1:
-            try:
-                yield from self._finishing(jobs, done)
-                return
-            except (EOFError, OSError) as exc:
-                self._give_up(exc)
-        for index, job in enumerate(jobs):
-            if index not in done:
-                yield index, self.task(job)
-
-    def _finishing(self, jobs: Sequence[J], done: dict[int, R]) -> Iterator[tuple[int, R]]:
-        """Jobs sent to idle workers in order; ``(index, result)`` as results come back (and
-        recorded in ``done``). A job whose task raised in a worker runs here again."""
+        results: dict[int, R] = {}
         pending = deque(enumerate(jobs))
         idle = [conn for _, conn in self._workers]
         busy: set[Any] = set()
@@ -266,8 +238,8 @@ class _ForkedMap(_InProcess[J, R]):
                 index, ok, value = conn.recv()
                 busy.remove(conn)
                 idle.append(conn)
-                done[index] = value if ok else self.task(jobs[index])
-                yield index, done[index]
+                results[index] = value if ok else self.task(jobs[index])
+        return [results[i] for i in range(len(jobs))]
 
     def _give_up(self, exc: BaseException) -> None:
         self.lost = str(exc) or type(exc).__name__

@@ -14,7 +14,7 @@ import ast
 import math
 import operator
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, Literal, overload
@@ -158,16 +158,6 @@ def _checked_settings(settings: object) -> Mapping[str, Mapping[str, Any]]:
     return MappingProxyType({k: MappingProxyType(dict(v)) for k, v in settings.items()})
 
 
-def _restored_problem(state: dict[str, Any]) -> Problem:
-    """A pickled :class:`Problem` back, as it was (see ``Problem.__reduce__``)."""
-    problem = object.__new__(Problem)
-    for name, value in state.items():
-        object.__setattr__(problem, name, value)
-    settings = {k: MappingProxyType(dict(v)) for k, v in state["settings"].items()}
-    object.__setattr__(problem, "settings", MappingProxyType(settings))
-    return problem
-
-
 #: Kick of the global energy law on ``B`` unless the problem gives one, N m.
 DEFAULT_DELTA = 0.01
 
@@ -238,14 +228,6 @@ class Problem:
         # The base model first: a copy (replace) of a problem with a target starts from it.
         object.__setattr__(self, "model", base_model(self.model))
         object.__setattr__(self, "model", with_target(self.model, resolve_target(self)))
-
-    def __reduce__(self) -> tuple[Callable[..., Problem], tuple[dict[str, Any]]]:
-        # Field by field, the settings as plain tables (a mapping proxy does not pickle),
-        # restored without a second validation or resolution of the target: both passed
-        # when the problem was built, and the model pickles as its parameters.
-        state = {f.name: getattr(self, f.name) for f in fields(self)}
-        state["settings"] = {k: dict(v) for k, v in self.settings.items()}
-        return (_restored_problem, (state,))
 
     @property
     def terminal_set(self) -> Target:

@@ -156,10 +156,6 @@ class TargetAcrobot(Acrobot):
 
     target: Target = field(default_factory=Target)
 
-    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
-        # Pickled as the acrobot's parameters and the target, like Acrobot itself.
-        return (with_target, (base_model(self), self.target))
-
     @property
     def cache_key(self) -> Any:
         """The acrobot's key and the target: solvers built for one target serve only it."""

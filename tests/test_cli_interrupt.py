@@ -7,8 +7,8 @@ process must end within 2 s with status 130 and leave a valid JSON document: the
 already finished, marked as interrupted.
 
 The moments are found from the process itself, not guessed from the clock: IPOPT is running
-once ``libipopt`` is mapped into the process or one of its workers (``/proc/<pid>/maps``,
-Linux), and a case of ``compare`` has finished when its progress line appears on stderr.
+once ``libipopt`` is mapped into the process (``/proc/<pid>/maps``, Linux), and a case of
+``compare`` has finished when its successor's progress line appears on stderr.
 """
 
 from __future__ import annotations
@@ -61,32 +61,11 @@ class _Run:
                 pytest.fail(f"no {what} within {timeout} s")
             time.sleep(0.05)
 
-    def _family(self) -> list[int]:
-        """The process and its descendants (``compare`` runs its cases in forked workers)."""
-        family, todo = [], [self.proc.pid]
-        while todo:
-            pid = todo.pop()
-            family.append(pid)
-            for task in Path(f"/proc/{pid}/task").glob("*/children"):
-                try:
-                    todo.extend(int(c) for c in task.read_text().split())
-                except OSError:  # the process ended meanwhile
-                    pass
-        return family
-
     def in_ipopt(self) -> bool:
-        for pid in self._family():
-            try:
-                if "libipopt" in Path(f"/proc/{pid}/maps").read_text():
-                    return True
-            except OSError:
-                continue
-        return False
-
-    def finished(self) -> list[str]:
-        """The cases whose progress line (``[k/n] name: status, ...``) has appeared."""
-        return [line.split("] ", 1)[1].split(":", 1)[0] for line in self.lines
-                if line.startswith("[") and "/" in line.split("]", 1)[0]]  # fmt: skip
+        try:
+            return "libipopt" in Path(f"/proc/{self.proc.pid}/maps").read_text()
+        except OSError:
+            return False
 
     def interrupt(self) -> tuple[int, float]:
         """SIGINT; returns the exit status and the seconds it took to exit."""
@@ -130,31 +109,32 @@ def test_solve_stops_inside_ipopt(tmp_path, delay):
 
 @pytest.mark.parametrize(
     ("after", "delay"),
-    [("none", 0.3), ("none", 2.0), ("one", 1.0), ("one", 2.5)],
-    ids=["in-ipopt-early", "in-ipopt-later", "one-finished", "one-finished-later"],
+    [("first", 0.3), ("first", 2.0), ("second", 1.0), ("second", 2.5)],
+    ids=["case1-direct", "case1-later", "case2-start", "case2-later"],
 )
 def test_compare_keeps_the_finished_cases(tmp_path, after, delay):
-    """``compare`` on (case 3, case 1), the cases side by side in worker processes:
-    interrupted inside the IPOPT solves, before or after a case finished, the JSON holds
-    exactly the cases reported finished (and at most the one finishing at the signal)."""
+    """``compare`` on (case 3, case 1): interrupted inside the first case's IPOPT solves,
+    nothing is finished; interrupted inside the second, the first is in the JSON."""
     out = tmp_path / "compare.json"
     run = _Run(["compare", "table1_case3.toml", "table1_case1.toml", "--json", str(out)], tmp_path)
-    if after == "none":
+    if after == "first":
         run.wait_for(run.in_ipopt, "IPOPT solve")
     else:
-        run.wait_for(lambda: bool(run.finished()), "a finished case")
+        run.wait_for(lambda: any(line.startswith("[2/2]") for line in run.lines), "case 2")
     time.sleep(delay)
     if run.proc.poll() is not None:
         pytest.fail(f"compare ended within {delay} s: no moment left to interrupt")
-    reported = run.finished()
     status, elapsed = run.interrupt()
     assert status == 130, run.lines
     assert elapsed < EXIT_LIMIT, f"exited {elapsed:.1f} s after SIGINT"
     doc = _document(out)
     names = [case["problem"]["name"] for case in doc["cases"]]
-    # Whether a case had finished when the signal came is the process's own word (its
-    # progress line), not the clock's: a fast machine finishes case 3 early.
-    assert names[: len(reported)] == reported, run.lines
-    assert len(names) <= len(reported) + 1 and len(names) < 2, run.lines
+    # Whether the first case had finished when the signal came is the process's own word
+    # (its successor's progress line), not the clock's: a fast machine finishes case 3 early.
+    second_started = any(line.startswith("[2/2]") for line in run.lines)
+    if second_started:
+        assert names == ["table1_case3"], run.lines
+    else:  # the signal came before case 2 began; case 3 may have just been recorded
+        assert names in ([], ["table1_case3"]), run.lines
     for case in doc["cases"]:
         assert case["optimal"]["tf"] > 0 and case["status"] == "ok"

@@ -82,37 +82,6 @@ def test_a_forked_map_gives_the_serial_results_in_order():
     assert again == [(0, os.getpid())]
 
 
-def test_results_as_they_finish_are_every_job_once():
-    """``as_finished`` gives each job's result once, as it finishes: a slow first job comes
-    last from the workers, first in this process."""
-    import time
-
-    def slow_first(x: int) -> int:
-        if x == 0:
-            time.sleep(0.5)
-        return x * x
-
-    with Serial().pool(slow_first, 3) as run:
-        assert list(run.as_finished([0, 1, 2])) == [(0, 0), (1, 1), (2, 4)]
-    with ForkedProcesses(2).pool(slow_first, 3) as run:
-        finished = list(run.as_finished([0, 1, 2]))
-    assert sorted(finished) == [(0, 0), (1, 1), (2, 4)]
-    assert finished[-1] == (0, 0)
-
-
-def test_a_dead_worker_costs_time_not_the_results_as_they_finish():
-    parent = os.getpid()
-
-    def dies_in_a_worker(x: int) -> int:
-        if os.getpid() != parent and x == 2:
-            os._exit(3)
-        return -x
-
-    with ForkedProcesses(2).pool(dies_in_a_worker, 2) as run:
-        assert sorted(run.as_finished([1, 2, 3, 4])) == [(0, -1), (1, -2), (2, -3), (3, -4)]
-        assert run.lost is not None
-
-
 def test_a_closure_is_a_task():
     """Workers inherit the task by the fork: it need not be picklable."""
     offset = {"value": 10}

@@ -43,6 +43,7 @@ def add_compare(sub: argparse._SubParsersAction) -> None:
 
 
 def run_compare(args: argparse.Namespace, session: Session) -> int:
+    from ..interrupts import check_interrupted
     from ..problem import load_problems
     from .solve import check_not_reached, with_direct_settings
 
@@ -57,7 +58,7 @@ def run_compare(args: argparse.Namespace, session: Session) -> int:
         # time-optimal swing-ups to the catch set and to the upright point).
         session.settings = {"optimal": {"seed": args.seed}, "target": args.target}
         return run_balance(problems, session, seed=args.seed)
-    from ..compare import CaseComparison, Comparison, run  # the solvers, once the input is good
+    from ..compare import Comparison, compare_case  # the solvers, once the input is good
 
     # The values used: one N for every case, or the N of each case (from its file).
     used_n = set(intervals.values())
@@ -67,20 +68,18 @@ def run_compare(args: argparse.Namespace, session: Session) -> int:
     }
     if args.out:
         use_agg()
-    say(f"{len(problems)} case(s) ...")
-
-    def finished(case: CaseComparison) -> None:
+    cases = []
+    for i, problem in enumerate(problems, start=1):
+        say(f"[{i}/{len(problems)}] {problem.name} ...")
+        case = compare_case(problem, seed=args.seed)
+        check_interrupted()  # a case of interrupted solves is not finished: never recorded
+        cases.append(case)
         session.add(case.to_dict())  # written after every case: an interrupt keeps them
-        seconds = sum(case.stage_times.values())
-        say(f"[{len(session.cases)}/{len(problems)}] {case.problem.name}: {case.status}, "
-            f"{seconds:.1f} s")  # fmt: skip
         if args.out:
             for path in Comparison((case,)).save_figures(args.out, args.format):
                 say(f"figure: {path}")
-
-    comparison = run(problems, seed=args.seed, on_case=finished)
-    cases = list(comparison.cases)
-    session.cases = [case.to_dict() for case in cases]  # the file's order, not the finishing one
+        check_interrupted()
+    comparison = Comparison(tuple(cases))
     session.top["success"] = comparison.success
     session.write()
     print(comparison.table())
