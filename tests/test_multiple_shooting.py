@@ -9,13 +9,14 @@ import pytest
 
 from acrobot_ocp import DoubleIntegrator, Problem, double_integrator_optimum, load_problem
 from acrobot_ocp.optimal import solve_switching_times
-from acrobot_ocp.optimal.flow import H_COARSE, STAGES, arc_states, steps_for
+from acrobot_ocp.optimal.flow import H_COARSE, H_FINE, STAGES, arc_states, steps_for
 from acrobot_ocp.optimal.multiple_shooting import (
     SEGMENT,
     layout_for,
     node_states,
     node_times,
 )
+from acrobot_ocp.optimal.switching import ms_halved_step_change
 from acrobot_ocp.simulate import simulate
 from acrobot_ocp.structure import structure_from_trajectory
 
@@ -83,3 +84,20 @@ def test_multiple_and_single_shooting_agree_on_table1_case1():
     assert abs(multiple.tf - single.tf) <= 1e-9
     assert np.max(np.abs(multiple.switch_times - single.switch_times)) <= 1e-7
     assert multiple.terminal_residual <= 1e-8 and multiple.kkt_residual <= 1e-6
+
+
+def test_halved_steps_of_a_multiple_shooting_answer_move_tf_as_single_shooting_says():
+    """The step-halving check of a multiple-shooting answer (what refine runs for status
+    converged_ms) on Table I case 1, where the single flow's own check is possible too."""
+    problem = load_problem("table1_case1.toml")
+    fb = structure_from_trajectory(simulate(problem))
+    multiple = solve_switching_times(problem, fb.arc_controls, fb.durations, ms_horizon=0.0)
+    assert multiple.success and multiple.nodes is not None, multiple.message
+    change = ms_halved_step_change(problem, multiple, h_max=H_FINE)
+    halved = solve_switching_times(
+        problem, multiple.arc_controls, multiple.durations, h_max=H_FINE / 2, nu=multiple.nu,
+        ms_horizon=math.inf,
+    )  # fmt: skip
+    assert halved.success, halved.message
+    assert change <= 1e-9
+    assert abs(change - abs(halved.tf - multiple.tf)) <= 1e-10

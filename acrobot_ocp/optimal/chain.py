@@ -42,7 +42,7 @@ from .result import (
 from .search import Archive, SearchSettings, StartSolver, explore, repair
 from .second_order import dense_trajectory, second_order_check
 from .starts import Starts, collect_starts
-from .switching import solve_switching_times
+from .switching import ms_halved_step_change, solve_switching_times
 from .timing import Stopwatch, timed
 
 __all__ = ["read_settings", "refine"]
@@ -448,15 +448,18 @@ def _final_checks(
 
     def doubling() -> float:
         assert sto is not None
+        if sto.status == "converged_ms":
+            # The single flow cannot resolve g over this horizon: halve the steps of the
+            # multiple-shooting problem that gave the answer instead.
+            return ms_halved_step_change(problem, sto, h_max=settings.h_max)
         fine2 = solve_switching_times(
             problem, sto.arc_controls, sto.durations, h_max=settings.h_max / 2,
             h_search=settings.h_search, tol=settings.tol, nu=sto.nu,
         )  # fmt: skip
         return abs(fine2.tf - sto.tf) if fine2.success else math.nan
 
-    # A multiple-shooting answer (converged_ms) is on the accurate grid because the single
-    # flow cannot resolve g there: halving its steps asks the same of the single flow again.
-    if not (settings.check_doubling and sto is not None and sto.status == "converged"):
+    converged = sto is not None and sto.status in ("converged", "converged_ms")
+    if not (settings.check_doubling and converged):
         return pmp_check(), math.nan
     beside = checks if settings.verify_pmp and a.controls else Serial()
     both: tuple[PMPReport | None, tuple[float, float]] = beside.side_by_side(

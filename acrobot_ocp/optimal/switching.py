@@ -38,6 +38,7 @@ from .flow import (
 from .kkt import kkt_newton
 from .multiple_shooting import (
     MS_HORIZON,
+    MS_MAX_ITER,
     Layout,
     layout_for,
     node_states,
@@ -51,6 +52,7 @@ __all__ = [
     "IPOPT_OK",
     "clean_structure",
     "kkt_newton",
+    "ms_halved_step_change",
     "solve_switching_times",
 ]
 
@@ -546,3 +548,35 @@ def _solution(
         hessian=hess,
         nodes=s.nodes(),
     )
+
+
+def ms_halved_step_change(
+    problem: Problem,
+    solution: SwitchingTimeSolution,
+    *,
+    h_max: float,
+    stages: int = STAGES,
+    search_tol: float = 1e-8,
+) -> float:
+    """``|tf(h_max / 2) - tf|`` of a multiple-shooting answer (status ``"converged_ms"``).
+
+    The answer is re-solved by multiple shooting on a grid of halved steps, from its own
+    durations and node states, and accepted by the same rule as the answer (IPOPT converged,
+    every node and terminal violation <= :data:`MS_ACCURATE`). The single flow from ``z0``
+    cannot serve here: over such a horizon it does not resolve ``g`` to that tolerance.
+
+    Returns
+    -------
+    float
+        The change of ``tf``, s; NaN when the halved-step solve is not accepted.
+    """
+    layout = layout_for(solution.durations, h_max / 2)
+    controls = np.asarray(solution.arc_controls, dtype=float)
+    states = node_states(problem, controls, solution.durations, layout, stages, solution.nodes)
+    d, _, status, _, _, violation, _ = solve_in_box_ms(
+        problem, controls, np.asarray(solution.durations, dtype=float), states, layout, stages,
+        None, 0.01 * search_tol, MS_MAX_ITER,
+    )  # fmt: skip
+    if status not in IPOPT_OK or violation > MS_ACCURATE:
+        return math.nan
+    return abs(float(np.sum(d)) - solution.tf)
