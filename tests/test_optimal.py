@@ -79,6 +79,16 @@ def test_switching_time_collapses_and_merges_arcs():
     assert sol.nu == pytest.approx([1.0, -1.0], abs=1e-8)
 
 
+def test_fewer_arcs_than_terminal_conditions_are_not_solved():
+    """The double integrator's target z = 0 is two conditions: a one-arc start cannot meet
+    them, and is reported as such instead of being handed to IPOPT."""
+    sol = solve_switching_times(_di(), [-1.0], [2.0])
+    assert not sol.success
+    assert sol.status == "too_few_arcs"
+    assert sol.iterations == 0
+    assert "1 arc(s) cannot meet 2 terminal conditions" in sol.message
+
+
 def test_indirect_from_switching_time_solution():
     problem = _di()
     sto = solve_switching_times(problem, [-1.0, 1.0], [0.7, 1.5])

@@ -348,6 +348,13 @@ def _search_rounds(
     for _ in range(max_rounds):
         if not s.controls:
             break
+        if len(s.controls) < ng:
+            # Fewer durations than terminal conditions (a point target): no solution in
+            # general, and IPOPT would only report that it lacks degrees of freedom.
+            s.notes.append(f"{len(s.controls)} arc(s) cannot meet {ng} terminal conditions")
+            s.status, s.d_sol, s.nu = "too_few_arcs", np.asarray(s.ds), np.full(ng, math.nan)
+            s.steps, stale = steps_for(s.ds, h_search), False
+            break
         s.steps = steps_for(s.ds, h_search)
         if sum(s.ds) > ms_horizon:
             s.d_sol, s.nu, s.status, it, on_box, violation = _ms_round(
