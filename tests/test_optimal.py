@@ -89,6 +89,19 @@ def test_fewer_arcs_than_terminal_conditions_are_not_solved():
     assert "1 arc(s) cannot meet 2 terminal conditions" in sol.message
 
 
+def test_the_energy_law_bounds_only_a_problem_whose_target_it_reaches():
+    """The energy law ends on S = 0: its time bounds the optimum to the energy surface, not to
+    the upright point, where its arcs are a start and nothing more."""
+    energy = load_problem("table1_case3.toml")
+    upright = energy.replace(target="upright")
+    settings = read_settings(energy, processes=1, field_samples=0)
+    to_surface = collect_starts(energy, None, None, settings, Serial(), Stopwatch())
+    to_point = collect_starts(upright, None, None, settings, Serial(), Stopwatch())
+    assert to_surface.tf_feedback == pytest.approx(2.4084375898, abs=1e-9)
+    assert math.isnan(to_point.tf_feedback)
+    assert [s[0] for s in to_point.starts][:1] == ["feedback"]  # still a start
+
+
 def test_indirect_from_switching_time_solution():
     problem = _di()
     sto = solve_switching_times(problem, [-1.0, 1.0], [0.7, 1.5])

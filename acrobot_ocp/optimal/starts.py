@@ -118,15 +118,33 @@ def _samples(result: Any, t: str, z: str) -> tuple[np.ndarray, np.ndarray] | Non
 def _feedback_start(problem: Problem, feedback: Any, out: Starts) -> None:
     try:
         out.feedback = fb = structure_from_trajectory(feedback, problem)
-        # Only a trajectory that reached the surface bounds the optimum (tf is nan else);
-        # its arcs are a start of the search either way.
+        # Only a trajectory that reached this problem's target bounds the optimum (tf is nan
+        # else): the energy law ends on S = 0, which a point or catch target is not; its arcs
+        # are a start of the search either way.
         tf_given = float(getattr(feedback, "tf", fb.tf))
-        out.tf_feedback = tf_given if math.isfinite(tf_given) else math.nan
+        reached = math.isfinite(tf_given) and _ends_on_target(problem, feedback)
+        out.tf_feedback = tf_given if reached else math.nan
         if fb.n_arcs and fb.tf > 0.0:
             anchors = _samples(feedback, "t", "z")
             out.starts.append(("feedback", list(fb.arc_controls), list(fb.durations), anchors))
     except ValueError as exc:
         out.notes.append(f"feedback arcs unusable: {exc}")
+
+
+#: Largest ``max |g|`` at a trajectory's end for it to count as arrived on the target (the
+#: energy law's end is located on ``S = 0`` by root finding, to about 1e-12).
+ON_TARGET = 1e-6
+
+
+def _ends_on_target(problem: Problem, trajectory: Any) -> bool:
+    """Whether ``trajectory`` ends on ``problem``'s terminal set (``max |g| <=`` ON_TARGET) at
+    its ``tf``: a simulation that went on (coast, balance) is cut to its energy phase."""
+    if hasattr(trajectory, "energy_phase"):
+        trajectory = trajectory.energy_phase()
+    z = np.asarray(getattr(trajectory, "z", np.zeros((0, 0))), dtype=float)
+    if z.ndim != 2 or z.shape[0] == 0 or not np.all(np.isfinite(z[-1])):
+        return False
+    return float(np.max(np.abs(np.atleast_1d(problem.S(z[-1]))))) <= ON_TARGET
 
 
 def _direct_starts(problem: Problem, directs: list[Any], out: Starts) -> None:
