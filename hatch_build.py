@@ -9,7 +9,8 @@ anything (see ``acrobot_ocp/disk_cache.py``). The wheel is then tagged for this 
 A prebuild that fails (no C compiler, a failing solve) does not fail the build: the wheel is
 then pure Python and the package compiles at run time, as it always can. Editable installs
 skip the hook: a development checkout keeps its user cache. ``ACROBOT_OCP_NO_PREBUILD=1``
-skips it too.
+skips it too. pip builds in an isolated environment whose packages it puts on ``PYTHONPATH``;
+the source tree is added in front of them, not in their place.
 """
 
 from __future__ import annotations
@@ -30,20 +31,27 @@ class PrebuildHook(BuildHookInterface):
 
     def initialize(self, version: str, build_data: dict[str, Any]) -> None:
         self._folder: str | None = None
-        if version == "editable" or os.environ.get("ACROBOT_OCP_NO_PREBUILD"):
+        if version == "editable" or os.environ.get("ACROBOT_OCP_NO_PREBUILD") == "1":
             return
         folder = tempfile.mkdtemp(prefix="acrobot_ocp_prebuilt_")
-        env = {**os.environ, "PYTHONPATH": self.root, "MPLBACKEND": "Agg"}
+        path = os.pathsep.join(p for p in (self.root, os.environ.get("PYTHONPATH")) if p)
+        env = {**os.environ, "PYTHONPATH": path, "MPLBACKEND": "Agg"}
         command = [sys.executable, "-m", "acrobot_ocp.prebuild", folder]
-        proc = subprocess.run(command, env=env, capture_output=True, text=True, check=False)
-        if proc.returncode != 0 or not any(Path(folder).glob("*.so")):
+        try:
+            proc = subprocess.run(
+                command, env=env, capture_output=True, text=True, check=False, timeout=1800
+            )
+            why = (proc.stderr.strip().splitlines() or ["prebuild failed"])[-1]
+            failed = proc.returncode != 0
+        except subprocess.TimeoutExpired:
+            why, failed = "the prebuild took over 30 min", True
+        if failed or not any(Path(folder).glob("*.so")):
             self.app.display_warning(
-                "acrobot_ocp: no prebuilt libraries (they compile at the first run): "
-                + (proc.stderr.strip().splitlines() or ["prebuild failed"])[-1]
+                f"acrobot_ocp: no prebuilt libraries (they compile at the first run): {why}"
             )
             shutil.rmtree(folder, ignore_errors=True)
             return
-        self.app.display_info(proc.stderr.strip().splitlines()[-1])
+        self.app.display_info(why)
         self._folder = folder
         build_data["force_include"][folder] = "acrobot_ocp/_prebuilt"
         build_data["pure_python"] = False

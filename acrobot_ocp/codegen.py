@@ -50,6 +50,7 @@ __all__ = [
     "compile_count",
     "compile_functions",
     "generate",
+    "has_compiler",
     "parameter_names",
     "parameter_vector",
     "parametric_functions",
@@ -288,6 +289,11 @@ def _compiler() -> str | None:
     return None
 
 
+def has_compiler() -> bool:
+    """Whether a C compiler is found (``$CC``, ``gcc``, ``cc`` or ``clang``)."""
+    return _compiler() is not None
+
+
 def compile_functions(
     functions: dict[str, ca.Function],
     *,
@@ -301,12 +307,14 @@ def compile_functions(
     ----------
     functions : dict of str to casadi.Function
         The functions to compile. The cache key hashes their serialisation, the CasADi
-        version, the compiler, its optimisation flag and the platform; functions that take
+        version, the optimisation flag and the platform; functions that take
         the model parameters as an input (:func:`parametric_functions`) give one library
         for every model.
     directory : Path, optional
         Cache directory; default the user cache (:func:`cache_dir`), where a library is also
-        found in the prebuilt cache of an installed wheel (see :mod:`acrobot_ocp.disk_cache`).
+        found in the prebuilt cache of an installed wheel (see :mod:`acrobot_ocp.disk_cache`),
+        which needs no compiler; a prebuilt library that does not load here is built in the
+        user cache instead.
     tag : str
         Prefix of the library name.
     optimization : str
@@ -320,46 +328,59 @@ def compile_functions(
         compiler is available, compilation fails or the library cannot be loaded — callers
         then use their uncompiled functions (CasADi's virtual machine, the Python back ends).
     """
+    explicit = directory
+    directory = cache_dir() if explicit is None else Path(explicit)
+    name = f"{tag}_{_library_key(functions, optimization)}.so"
+    lib = directory / name
+    if explicit is None and not lib.exists():  # the library an installed wheel ships
+        lib = find_cached(name) or lib
+    if lib.exists():
+        loaded = _load(functions, lib, quiet=lib.parent != directory)
+        if loaded is not None or lib.parent == directory:
+            return loaded
+        lib = directory / name  # a shipped library this machine cannot load: build one here
     cc = _compiler()
     if cc is None:
         warnings.warn("no C compiler found: using the uncompiled functions", stacklevel=2)
         return None
-    explicit = directory
-    directory = Path(directory) if directory is not None else cache_dir()
-    # Everything that changes the library: the code (serialised functions), the generator,
-    # the compiler and its flags, the machine.
+    directory.mkdir(parents=True, exist_ok=True)
+    # One compiler per library at a time: the workers of a process pool starting on an
+    # empty cache wait for the first one instead of all compiling the same file.
+    with _file_lock(directory / f"{name[:-3]}.lock"):
+        if not lib.exists() and not _build(functions, cc, optimization, directory, lib):
+            return None
+    return _load(functions, lib)
+
+
+def _library_key(functions: dict[str, ca.Function], optimization: str) -> str:
+    """Hash of everything that changes what a library computes: the code (the serialised
+    functions), the generator (CasADi's version), the optimisation flag and the machine. Not
+    the compiler's name: another compiler of the same C gives the same functions, and a
+    library built where the wheel was built must be found where it is installed."""
     digest = hashlib.sha256(
         "|".join(
-            (
-                str(getattr(ca, "__version__", "")),
-                optimization,
-                cc,
-                platform.machine(),
-                sys.platform,
-            )
+            (str(getattr(ca, "__version__", "")), optimization, platform.machine(), sys.platform)
         ).encode()
     )
     for name in sorted(functions):
         digest.update(name.encode())
         digest.update(functions[name].serialize().encode())
-    key = digest.hexdigest()[:16]
-    lib = directory / f"{tag}_{key}.so"
-    if explicit is None:  # the user cache, else the library an installed wheel ships
-        lib = find_cached(lib.name) or lib
-    if not lib.exists():
-        directory.mkdir(parents=True, exist_ok=True)
-        # One compiler per library at a time: the workers of a process pool starting on an
-        # empty cache wait for the first one instead of all compiling the same file.
-        with _file_lock(directory / f"{tag}_{key}.lock"):
-            if not lib.exists() and not _build(functions, cc, optimization, directory, lib):
-                return None
+    return digest.hexdigest()[:16]
+
+
+def _load(
+    functions: dict[str, ca.Function], lib: Path, *, quiet: bool = False
+) -> dict[str, ca.Function] | None:
+    """The functions of ``lib``; ``None`` (with a warning unless ``quiet``) when it does not
+    load (damaged, or built for another system)."""
     try:
         return {name: ca.external(name, str(lib)) for name in functions}
-    except RuntimeError as exc:  # a damaged or foreign library in the cache
-        warnings.warn(
-            f"cannot load {lib} ({str(exc).strip()[:120]}); using the uncompiled functions",
-            stacklevel=2,
-        )
+    except RuntimeError as exc:
+        if not quiet:
+            warnings.warn(
+                f"cannot load {lib} ({str(exc).strip()[:120]}); using the uncompiled functions",
+                stacklevel=3,
+            )
         return None
 
 

@@ -9,9 +9,10 @@ Two folders are read, in this order:
   wheel was built (``hatch_build.py`` runs :mod:`acrobot_ocp.prebuild`) and installed inside
   the package, so that a first run on a new machine compiles nothing.
 
-Every entry is named by a hash of everything it depends on (sources, library versions,
-compiler, platform), so an entry from the other folder, another version or another machine
-is simply not found, and is made again in the user cache.
+Every entry is named by a hash of what it depends on (the sources, the library versions, the
+optimisation flag, the platform), so an entry of another version or platform is simply not
+found, and is made again in the user cache; so is a prebuilt library that does not load on
+this machine. A prebuilt library needs no compiler where it is installed.
 """
 
 from __future__ import annotations

@@ -224,7 +224,8 @@ def cached_derivation(directory: Path | None = None) -> SymbolicModel:
     directory : Path, optional
         Cache directory; default the user cache, then the prebuilt cache of an installed wheel
         (see :mod:`acrobot_ocp.disk_cache`). The entry is named by :func:`derivation_key`; a
-        damaged entry, or one of another key, is derived again and replaced, never used.
+        damaged entry, or one of another key, is never used: the prebuilt copy serves instead
+        if there is one, else the model is derived again and the entry replaced.
     """
     key = derivation_key()
     name = f"derivation_{key}.pickle"

@@ -27,9 +27,7 @@ __all__ = ["main"]
 
 #: The problem the prebuild solves: Table I case 3 (one switch, about 2.4 s of swing-up, the
 #: shortest of the paper's cases), which passes through every compiled stage of ``compare``.
-Z0 = (3.141592653589793, 3.141592653589793, 1.0, 1.0)
-BETA = 4.0
-EPS = 0.1
+PROBLEM = "table1_case3.toml"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -38,8 +36,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     Returns
     -------
     int
-        0 when the comparison ran and compiled its libraries, 1 when it failed or no C
-        compiler was found (the package then compiles at run time, as without a prebuild).
+        0 when libraries were compiled (whatever the comparison's status: their names are
+        hashes of their code), 1 when none was or no C compiler is found (the package then
+        compiles at run time, as without a prebuild).
     """
     parser = argparse.ArgumentParser(prog="python -m acrobot_ocp.prebuild")
     parser.add_argument("directory", type=Path, help="the folder to fill (created if needed)")
@@ -49,22 +48,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     os.environ["ACROBOT_OCP_CACHE"] = str(directory)
     os.environ["ACROBOT_OCP_PREBUILT"] = ""  # make everything here, read nothing from elsewhere
 
-    import numpy as np
+    from .codegen import has_compiler
 
+    if not has_compiler():  # the comparison would run uncompiled and leave nothing
+        print("prebuild: no C compiler found", file=sys.stderr)
+        return 1
     from .compare import compare_case
-    from .dynamics import make_acrobot
-    from .problem import Problem
+    from .problem import load_problem
 
     start = time.perf_counter()
-    problem = Problem(make_acrobot(), np.array(Z0), BETA, EPS, name="prebuild")
-    case = compare_case(problem)
+    case = compare_case(load_problem(PROBLEM))
     libraries = _tidy(directory)
     print(
         f"prebuild: {len(libraries)} libraries in {directory} after "
         f"{time.perf_counter() - start:.1f} s; the comparison ended {case.status}",
         file=sys.stderr,
     )
-    return 0 if case.status == "ok" and libraries else 1
+    return 0 if libraries else 1
 
 
 def _tidy(directory: Path) -> list[Path]:

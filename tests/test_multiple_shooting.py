@@ -9,7 +9,7 @@ import pytest
 
 from acrobot_ocp import DoubleIntegrator, Problem, double_integrator_optimum, load_problem
 from acrobot_ocp.optimal import solve_switching_times
-from acrobot_ocp.optimal.flow import H_COARSE, H_FINE, STAGES, arc_states, steps_for
+from acrobot_ocp.optimal.flow import H_COARSE, STAGES, arc_states, steps_for
 from acrobot_ocp.optimal.multiple_shooting import (
     SEGMENT,
     layout_for,
@@ -88,16 +88,23 @@ def test_multiple_and_single_shooting_agree_on_table1_case1():
 
 def test_halved_steps_of_a_multiple_shooting_answer_move_tf_as_single_shooting_says():
     """The step-halving check of a multiple-shooting answer (what refine runs for status
-    converged_ms) on Table I case 1, where the single flow's own check is possible too."""
+    converged_ms) on Table I case 1, where the single flow's own check is possible too. On a
+    grid of 0.08 s steps the change (about 3.6e-5 s) stands well above both solves' errors,
+    so the two checks must agree on it, not merely both be small."""
     problem = load_problem("table1_case1.toml")
     fb = structure_from_trajectory(simulate(problem))
-    multiple = solve_switching_times(problem, fb.arc_controls, fb.durations, ms_horizon=0.0)
+    coarse = 0.08
+    multiple = solve_switching_times(
+        problem, fb.arc_controls, fb.durations, h_max=coarse, ms_horizon=0.0
+    )
     assert multiple.success and multiple.nodes is not None, multiple.message
-    change = ms_halved_step_change(problem, multiple, h_max=H_FINE)
+    assert multiple.h_max == coarse
+    change = ms_halved_step_change(problem, multiple)
     halved = solve_switching_times(
-        problem, multiple.arc_controls, multiple.durations, h_max=H_FINE / 2, nu=multiple.nu,
+        problem, multiple.arc_controls, multiple.durations, h_max=coarse / 2, nu=multiple.nu,
         ms_horizon=math.inf,
     )  # fmt: skip
     assert halved.success, halved.message
-    assert change <= 1e-9
-    assert abs(change - abs(halved.tf - multiple.tf)) <= 1e-10
+    single = abs(halved.tf - multiple.tf)
+    assert change > 1e-6
+    assert abs(change - single) <= 5e-3 * single

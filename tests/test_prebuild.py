@@ -74,6 +74,32 @@ def test_library_from_prebuilt_compiles_nothing(caches):
     np.testing.assert_array_equal(np.asarray(lib["square_pb"]([3.0, -2.0])).ravel(), [9.0, 4.0])
 
 
+def test_prebuilt_library_needs_no_compiler(caches, monkeypatch, recwarn):
+    """Installed where there is no C compiler (a slim image), the wheel's libraries serve."""
+    _, prebuilt = caches
+    assert compile_functions(_square(), directory=prebuilt, tag="pb_nocc") is not None
+    monkeypatch.delenv("CC", raising=False)
+    monkeypatch.setenv("PATH", str(prebuilt))  # no gcc, cc or clang on it
+    lib = compile_functions(_square(), tag="pb_nocc")
+    assert lib is not None
+    assert not [w for w in recwarn if "compiler" in str(w.message)]
+    np.testing.assert_array_equal(np.asarray(lib["square_pb"]([2.0, 5.0])).ravel(), [4.0, 25.0])
+
+
+def test_prebuilt_library_that_does_not_load_is_built_in_the_user_cache(caches):
+    """A shipped library this machine cannot load (another libc, damage) is not the end of
+    compiled code: it is built again where the user's cache is."""
+    user, prebuilt = caches
+    assert compile_functions(_square(), directory=prebuilt, tag="pb_bad") is not None
+    (shipped,) = prebuilt.glob("pb_bad_*.so")
+    shipped.write_bytes(b"not a shared library for this machine")
+    before = compile_count()
+    lib = compile_functions(_square(), tag="pb_bad")
+    assert lib is not None
+    assert compile_count() == before + 1
+    assert [p.name for p in user.glob("pb_bad_*.so")] == [shipped.name]
+
+
 def test_library_compiles_into_user_cache_without_prebuilt(caches, monkeypatch):
     user, _ = caches
     monkeypatch.setenv("ACROBOT_OCP_PREBUILT", "")
@@ -117,12 +143,13 @@ def test_prebuild_then_first_compare_compiles_nothing(tmp_path):
     assert len(list(prebuilt.glob("*.so"))) >= 4
     assert not list(prebuilt.glob("*.lock"))
     env.update(ACROBOT_OCP_CACHE=str(user), ACROBOT_OCP_PREBUILT=str(prebuilt))
-    problem = ROOT / "problems" / "table1_case3.toml"
+    # Another problem than the prebuild's own (Table I case 3): the libraries serve it too.
+    problem = ROOT / "problems" / "table1_case1.toml"
     run = subprocess.run(
         [sys.executable, "-m", "acrobot_ocp.cli", "compare", str(problem)],
         env=env, capture_output=True, text=True, check=False, timeout=600,
     )  # fmt: skip
     assert run.returncode == 0, run.stderr[-2000:]
-    assert "2.3948819011" in run.stdout
+    assert "4.7631901830" in run.stdout
     written = sorted(p.name for p in user.glob("*")) if user.exists() else []
     assert written == []

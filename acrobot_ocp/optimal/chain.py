@@ -432,8 +432,9 @@ def _final_checks(
     clock: Stopwatch,
 ) -> tuple[PMPReport | None, float]:
     """The PMP verification of the answer beside the doubling check of the switching-time
-    solution (``|tf(h_max / 2) - tf|``, Newton from the accurate solution: the search grid's
-    Hessian suffices for a chord step that small)."""
+    solution, ``|tf(h_max / 2) - tf|``: Newton from the accurate solution (the search grid's
+    Hessian suffices for a chord step that small), or for a multiple-shooting answer the
+    multiple-shooting solve on the halved grid (:func:`ms_halved_step_change`)."""
     sto = p.sto
 
     def pmp_check() -> PMPReport | None:
@@ -451,7 +452,7 @@ def _final_checks(
         if sto.status == "converged_ms":
             # The single flow cannot resolve g over this horizon: halve the steps of the
             # multiple-shooting problem that gave the answer instead.
-            return ms_halved_step_change(problem, sto, h_max=settings.h_max)
+            return ms_halved_step_change(problem, sto)
         fine2 = solve_switching_times(
             problem, sto.arc_controls, sto.durations, h_max=settings.h_max / 2,
             h_search=settings.h_search, tol=settings.tol, nu=sto.nu,

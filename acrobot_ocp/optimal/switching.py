@@ -561,7 +561,7 @@ def ms_halved_step_change(
     problem: Problem,
     solution: SwitchingTimeSolution,
     *,
-    h_max: float,
+    h_max: float | None = None,
     stages: int = STAGES,
     search_tol: float = 1e-8,
 ) -> float:
@@ -572,12 +572,28 @@ def ms_halved_step_change(
     every node and terminal violation <= :data:`MS_ACCURATE`). The single flow from ``z0``
     cannot serve here: over such a horizon it does not resolve ``g`` to that tolerance.
 
+    Parameters
+    ----------
+    problem : Problem
+        The problem ``solution`` solves.
+    solution : SwitchingTimeSolution
+        The answer: its structure, durations and node states (:attr:`nodes`).
+    h_max : float, optional
+        The largest step the answer was solved with, s (default ``solution.h_max``); the check
+        solves with half of it.
+    stages : int
+        Extrapolation stages of the integrator, as for the answer.
+    search_tol : float
+        The search tolerance of the answer's solve (IPOPT's is a hundredth of it, as in the
+        accurate multiple-shooting solve).
+
     Returns
     -------
     float
         The change of ``tf``, s; NaN when the halved-step solve is not accepted.
     """
-    layout = layout_for(solution.durations, h_max / 2)
+    h = solution.h_max if h_max is None else h_max
+    layout = layout_for(solution.durations, h / 2)
     controls = np.asarray(solution.arc_controls, dtype=float)
     states = node_states(problem, controls, solution.durations, layout, stages, solution.nodes)
     d, _, status, _, _, violation, _ = solve_in_box_ms(
