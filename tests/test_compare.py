@@ -17,8 +17,10 @@ from acrobot_ocp.problem import load_problem
 
 
 @pytest.fixture(scope="module")
-def case3():
-    return compare_case(load_problem("problems/table1_case3.toml"))
+def case3(table1_chain):
+    # compare_case(load_problem("problems/table1_case3.toml")), shared with the other modules
+    # that compare Table I (tests/conftest.py).
+    return table1_chain.comparison("table1_case3")
 
 
 def test_case3_answers_the_research_question(case3):

@@ -157,15 +157,13 @@ def _interior_nodes(r: OCPResult) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def table1():
-    from acrobot_ocp.problem import load_suite
-    from acrobot_ocp.simulate import simulate
-
-    out = []
-    for problem in load_suite("table1.toml"):
-        traj = simulate(problem, balance=False)
-        out.append((problem, traj, solve_min_time(problem, traj, N=100)))
-    return out
+def table1(table1_chain):
+    # The suite's cases in order: simulate(problem, balance=False) and
+    # solve_min_time(problem, traj, N=100), shared with the other modules (tests/conftest.py).
+    return [
+        (table1_chain.problem(name), table1_chain.feedback(name), table1_chain.direct(name))
+        for name in table1_chain.NAMES
+    ]
 
 
 def test_table1_converges_faster_than_feedback(table1) -> None:

@@ -378,16 +378,13 @@ def test_failed_polish_is_not_a_success(monkeypatch):
 
 
 @pytest.fixture(scope="module")
-def table1():
-    from acrobot_ocp.ocp import solve_min_time
-    from acrobot_ocp.simulate import simulate
-
-    out = []
-    for problem in load_problems(["table1.toml"]):
-        fb = simulate(problem)
-        direct = solve_min_time(problem, guess=fb, N=100)
-        out.append((problem, fb, direct, refine(problem, direct, feedback=fb)))
-    return out
+def table1(table1_chain):
+    # simulate, solve_min_time(guess=fb, N=100) and refine(problem, direct, feedback=fb) on
+    # each case, shared with the other modules that solve Table I (tests/conftest.py).
+    c = table1_chain
+    return [
+        (c.problem(name), c.feedback(name), c.direct(name), c.optimum(name)) for name in c.NAMES
+    ]
 
 
 @pytest.mark.heavy
@@ -415,7 +412,7 @@ def test_table1_optimal_chain(table1):
 
 
 @pytest.mark.heavy
-def test_direct_tf_converges_to_the_optimum():
+def test_direct_tf_converges_to_the_optimum(table1_chain):
     """Table I case 3: tf_direct(N) - tf_opt shrinks as N = 50, 100, 200, 400.
 
     Measured: 5.0e-4, 1.0e-4, 9.03e-5, 8.99e-5 s. The direct solutions are fully saturated
@@ -423,15 +420,14 @@ def test_direct_tf_converges_to_the_optimum():
     the optimal t_1/tf = 0.518797, so N = 200 and 400 misplace the switch alike and their gaps
     (the square of the misplacement) agree; N = 800 (415/800) would drop it again.
     """
-    from acrobot_ocp.ocp import solve_min_time
-    from acrobot_ocp.simulate import simulate
-
-    problem = load_problem("table1_case3.toml")
-    fb = simulate(problem)
+    # simulate(problem) and solve_min_time(problem, guess=fb, N=N), shared with the modules
+    # that solve the same case on the same grids (tests/conftest.py).
+    problem = table1_chain.problem("table1_case3")
+    fb = table1_chain.feedback("table1_case3")
     opt = refine(problem, feedback=fb, neighbours=False, n_starts=0, verify_pmp=False)
     gaps = []
     for N in (50, 100, 200, 400):
-        direct = solve_min_time(problem, guess=fb, N=N)
+        direct = table1_chain.direct("table1_case3", N)
         assert direct.success
         gaps.append(direct.tf - opt.tf)
     assert all(g >= -1e-9 for g in gaps), gaps  # the direct tf is an upper bound

@@ -517,10 +517,16 @@ def test_direct_costates_converge_to_the_stm_costate_double_integrator():
 
 
 @pytest.mark.heavy
-def test_direct_costates_converge_on_table1_case3():
-    problem = load_problem("table1_case3.toml")
-    guess = pytest.importorskip("acrobot_ocp.simulate").simulate(problem)
-    runs = _direct_reports(problem, (50, 100, 200), guess=guess)
+def test_direct_costates_converge_on_table1_case3(table1_chain):
+    pytest.importorskip("acrobot_ocp.ocp")
+    problem = table1_chain.problem("table1_case3")
+    # solve_min_time(problem, guess=simulate(problem), N=N), shared with the modules that
+    # solve the same case on the same grids (tests/conftest.py).
+    runs = []
+    for N in (50, 100, 200):
+        result = table1_chain.direct("table1_case3", N)
+        assert result.success, result.message
+        runs.append((result, verify(problem, result)))
     scaled = [r.costate_rel_diff_scaled for _, r in runs]
     assert scaled[0] > scaled[1] > scaled[2] and scaled[2] < 1e-5
     for _, r in runs:

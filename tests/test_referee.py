@@ -26,23 +26,23 @@ from acrobot_ocp.referee import (
 )
 
 
-def _chain(name: str):
-    problem = ao.load_problem(f"problems/{name}.toml")
-    feedback = ao.simulate(problem, balance=False)
-    direct = ao.solve_min_time(problem, feedback)
-    optimum = ao.refine(problem, direct, feedback=feedback)
+def _chain(chain, name: str):
+    # simulate(problem, balance=False), solve_min_time(problem, feedback) and
+    # refine(problem, direct, feedback=feedback), shared with the other modules that solve
+    # Table I (tests/conftest.py).
+    problem, direct, optimum = chain.problem(name), chain.direct(name), chain.optimum(name)
     assert optimum.status == "optimal", optimum.message
     return problem, direct, optimum
 
 
 @pytest.fixture(scope="module")
-def case3():
-    return _chain("table1_case3")
+def case3(table1_chain):
+    return _chain(table1_chain, "table1_case3")
 
 
 @pytest.fixture(scope="module")
-def case2():
-    return _chain("table1_case2")
+def case2(table1_chain):
+    return _chain(table1_chain, "table1_case2")
 
 
 @pytest.fixture(params=["case3", "case2"])

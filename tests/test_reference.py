@@ -46,8 +46,15 @@ def _check_optimum(tf: float, switches, verdict, stored: dict) -> None:
 
 @pytest.mark.heavy
 @pytest.mark.parametrize("stored", REFERENCE["cases"], ids=lambda c: c["name"])
-def test_suite_case_is_unchanged(stored: dict) -> None:
-    case = compare_case(PROBLEMS[stored["name"]])
+def test_suite_case_is_unchanged(stored: dict, table1_chain) -> None:
+    name = stored["name"]
+    # Table I's compare_case(problem) is shared with the modules that solve those cases
+    # (tests/conftest.py): the same call, the same numbers.
+    case = (
+        table1_chain.comparison(name)
+        if name in table1_chain.NAMES
+        else compare_case(PROBLEMS[name])
+    )
     assert case.feedback.tf == pytest.approx(stored["feedback"]["tf"], abs=SAME)
     np.testing.assert_allclose(
         case.feedback.switch_times, stored["feedback"]["switch_times"], atol=SAME, rtol=0
