@@ -119,7 +119,9 @@ def test_parametric_view_of_a_model_without_parameters():
 def test_direct_solver_of_a_new_model_compiles_nothing():
     """The RK4 interval functions take ``p``: the NLP of a never-seen parameter set reuses
     the library of the first model (whatever the state of the disk cache)."""
-    method = RK4(substeps=2)
+    # The default substeps: the library the other direct solves use, so that a cold cache
+    # does not compile one for this test alone (the property does not depend on substeps).
+    method = RK4()
     ipopt = (("print_level", 0),)
     build_nlp(make_acrobot(), 10, method, ipopt, None)
     before = codegen.compile_count()
