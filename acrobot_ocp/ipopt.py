@@ -12,11 +12,15 @@ from __future__ import annotations
 from typing import Any
 
 __all__ = [
+    "IPOPT_OK",
     "IpoptOptions",
     "ipopt_options",
     "multiple_shooting_ipopt_options",
     "switching_time_ipopt_options",
 ]
+
+#: IPOPT's return statuses of a solved problem.
+IPOPT_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 #: IPOPT options as a sorted tuple of ``(name, value)`` pairs.
 IpoptOptions = tuple[tuple[str, Any], ...]

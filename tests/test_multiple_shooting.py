@@ -13,10 +13,10 @@ from acrobot_ocp.optimal.flow import H_COARSE, STAGES, arc_states, steps_for
 from acrobot_ocp.optimal.multiple_shooting import (
     SEGMENT,
     layout_for,
+    ms_halved_step_change,
     node_states,
     node_times,
 )
-from acrobot_ocp.optimal.switching import ms_halved_step_change
 from acrobot_ocp.simulate import simulate
 from acrobot_ocp.structure import structure_from_trajectory
 

@@ -31,7 +31,7 @@ from ..referee import verify_control
 from ..terminal import terminal_constraint
 from .flow import H_COARSE, H_FINE, STAGES, sto_hessian
 from .indirect import costate_from_multiplier, shoot_indirect
-from .multiple_shooting import MS_HORIZON
+from .multiple_shooting import MS_HORIZON, ms_halved_step_change
 from .result import (
     IndirectSolution,
     OptimalResult,
@@ -42,7 +42,7 @@ from .result import (
 from .search import Archive, SearchSettings, StartSolver, explore, repair
 from .second_order import dense_trajectory, second_order_check
 from .starts import Starts, collect_starts
-from .switching import ms_halved_step_change, solve_switching_times
+from .switching import solve_switching_times
 from .timing import Stopwatch, timed
 
 __all__ = ["read_settings", "refine"]

@@ -26,17 +26,20 @@ import numpy as np
 from ..caching import model_cache
 from ..dynamics import ControlAffineModel
 from ..interrupts import check_interrupted
-from ..ipopt import multiple_shooting_ipopt_options
+from ..ipopt import IPOPT_OK, multiple_shooting_ipopt_options
 from ..problem import Problem
 from ..terminal import terminal_constraint
-from .flow import Floats, arc_flow, steps_for
+from .flow import STAGES, Floats, arc_flow, steps_for
+from .result import SwitchingTimeSolution
 
 __all__ = [
+    "MS_ACCURATE",
     "MS_HORIZON",
     "MS_MAX_ITER",
     "SEGMENT",
     "Layout",
     "layout_for",
+    "ms_halved_step_change",
     "node_states",
     "node_times",
     "solve_in_box_ms",
@@ -48,6 +51,10 @@ MS_HORIZON = 6.0
 
 #: The longest shooting segment, s.
 SEGMENT = 0.5
+
+#: The largest node or terminal violation of a multiple-shooting solution on the accurate grid
+#: that is accepted when Newton's single flow cannot resolve ``g`` (status ``"converged_ms"``).
+MS_ACCURATE = 1e-10
 
 #: IPOPT's iteration limit per multiple-shooting solve. A start in a basin converges in tens
 #: of iterations; one that wanders rarely ends at a solution, and its iterations (each with an
@@ -204,3 +211,51 @@ def solve_in_box_ms(
         float(np.max(np.abs(np.array(sol["g"])))),
         x[m:].reshape(-1, nx),
     )
+
+
+def ms_halved_step_change(
+    problem: Problem,
+    solution: SwitchingTimeSolution,
+    *,
+    h_max: float | None = None,
+    stages: int = STAGES,
+    search_tol: float = 1e-8,
+) -> float:
+    """``|tf(h_max / 2) - tf|`` of a multiple-shooting answer (status ``"converged_ms"``).
+
+    The answer is re-solved by multiple shooting on a grid of halved steps, from its own
+    durations and node states, and accepted by the same rule as the answer (IPOPT converged,
+    every node and terminal violation <= :data:`MS_ACCURATE`). The single flow from ``z0``
+    cannot serve here: over such a horizon it does not resolve ``g`` to that tolerance.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem ``solution`` solves.
+    solution : SwitchingTimeSolution
+        The answer: its structure, durations and node states (:attr:`nodes`).
+    h_max : float, optional
+        The largest step the answer was solved with, s (default ``solution.h_max``); the check
+        solves with half of it.
+    stages : int
+        Extrapolation stages of the integrator, as for the answer.
+    search_tol : float
+        The search tolerance of the answer's solve (IPOPT's is a hundredth of it, as in the
+        accurate multiple-shooting solve).
+
+    Returns
+    -------
+    float
+        The change of ``tf``, s; NaN when the halved-step solve is not accepted.
+    """
+    h = solution.h_max if h_max is None else h_max
+    layout = layout_for(solution.durations, h / 2)
+    controls = np.asarray(solution.arc_controls, dtype=float)
+    states = node_states(problem, controls, solution.durations, layout, stages, solution.nodes)
+    d, _, status, _, _, violation, _ = solve_in_box_ms(
+        problem, controls, np.asarray(solution.durations, dtype=float), states, layout, stages,
+        None, 0.01 * search_tol, MS_MAX_ITER,
+    )  # fmt: skip
+    if status not in IPOPT_OK or violation > MS_ACCURATE:
+        return math.nan
+    return abs(float(np.sum(d)) - solution.tf)

@@ -21,7 +21,7 @@ import numpy as np
 from ..caching import model_cache
 from ..dynamics import ControlAffineModel
 from ..interrupts import check_interrupted
-from ..ipopt import switching_time_ipopt_options
+from ..ipopt import IPOPT_OK, switching_time_ipopt_options
 from ..problem import Problem
 from ..terminal import terminal_constraint
 from .flow import (
@@ -37,8 +37,8 @@ from .flow import (
 )
 from .kkt import kkt_newton
 from .multiple_shooting import (
+    MS_ACCURATE,
     MS_HORIZON,
-    MS_MAX_ITER,
     Layout,
     layout_for,
     node_states,
@@ -52,7 +52,6 @@ __all__ = [
     "IPOPT_OK",
     "clean_structure",
     "kkt_newton",
-    "ms_halved_step_change",
     "solve_switching_times",
 ]
 
@@ -77,14 +76,6 @@ def _sto_solver(
     nlp: dict[str, Any] = {"x": d, "p": p, "f": ca.sum1(d), "g": g_fun(z)}
     opts: dict[str, Any] = {"ipopt": dict(ipopt), "print_time": False, "show_eval_warnings": False}
     return ca.nlpsol("sto", "ipopt", nlp, opts)
-
-
-#: IPOPT's return statuses of a solved problem.
-IPOPT_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-
-#: The largest node or terminal violation of a multiple-shooting solution on the accurate grid
-#: that is accepted when Newton's single flow cannot resolve ``g`` (status ``"converged_ms"``).
-MS_ACCURATE = 1e-10
 
 
 def _solve_in_box(
@@ -555,51 +546,3 @@ def _solution(
         hessian=hess,
         nodes=s.nodes(),
     )
-
-
-def ms_halved_step_change(
-    problem: Problem,
-    solution: SwitchingTimeSolution,
-    *,
-    h_max: float | None = None,
-    stages: int = STAGES,
-    search_tol: float = 1e-8,
-) -> float:
-    """``|tf(h_max / 2) - tf|`` of a multiple-shooting answer (status ``"converged_ms"``).
-
-    The answer is re-solved by multiple shooting on a grid of halved steps, from its own
-    durations and node states, and accepted by the same rule as the answer (IPOPT converged,
-    every node and terminal violation <= :data:`MS_ACCURATE`). The single flow from ``z0``
-    cannot serve here: over such a horizon it does not resolve ``g`` to that tolerance.
-
-    Parameters
-    ----------
-    problem : Problem
-        The problem ``solution`` solves.
-    solution : SwitchingTimeSolution
-        The answer: its structure, durations and node states (:attr:`nodes`).
-    h_max : float, optional
-        The largest step the answer was solved with, s (default ``solution.h_max``); the check
-        solves with half of it.
-    stages : int
-        Extrapolation stages of the integrator, as for the answer.
-    search_tol : float
-        The search tolerance of the answer's solve (IPOPT's is a hundredth of it, as in the
-        accurate multiple-shooting solve).
-
-    Returns
-    -------
-    float
-        The change of ``tf``, s; NaN when the halved-step solve is not accepted.
-    """
-    h = solution.h_max if h_max is None else h_max
-    layout = layout_for(solution.durations, h / 2)
-    controls = np.asarray(solution.arc_controls, dtype=float)
-    states = node_states(problem, controls, solution.durations, layout, stages, solution.nodes)
-    d, _, status, _, _, violation, _ = solve_in_box_ms(
-        problem, controls, np.asarray(solution.durations, dtype=float), states, layout, stages,
-        None, 0.01 * search_tol, MS_MAX_ITER,
-    )  # fmt: skip
-    if status not in IPOPT_OK or violation > MS_ACCURATE:
-        return math.nan
-    return abs(float(np.sum(d)) - solution.tf)
