@@ -60,12 +60,15 @@ def prebuilt_dir() -> Path | None:
     return folder if folder.is_dir() else None
 
 
+def _folders() -> list[Path]:
+    """The folders read, in order: the user cache, then the prebuilt cache if there is one."""
+    prebuilt = prebuilt_dir()
+    return [cache_dir()] if prebuilt is None else [cache_dir(), prebuilt]
+
+
 def find_cached(name: str) -> Path | None:
     """The first existing file ``name`` in the user cache, then the prebuilt cache."""
-    for folder in (cache_dir(), prebuilt_dir()):
-        if folder is not None and (folder / name).is_file():
-            return folder / name
-    return None
+    return next((f / name for f in _folders() if (f / name).is_file()), None)
 
 
 def load_entry(path: Path, key: str) -> object | None:
@@ -84,11 +87,10 @@ def load_entry(path: Path, key: str) -> object | None:
 
 def read_entry(name: str, key: str) -> object | None:
     """The entry ``name`` under ``key`` from the user cache, else from the prebuilt cache."""
-    for folder in (cache_dir(), prebuilt_dir()):
-        if folder is not None:
-            value = load_entry(folder / name, key)
-            if value is not None:
-                return value
+    for folder in _folders():
+        value = load_entry(folder / name, key)
+        if value is not None:
+            return value
     return None
 
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from acrobot_ocp import DoubleIntegrator, Problem, load_problem, solve_min_time
-from acrobot_ocp.optimal import refine
+from acrobot_ocp.optimal import OptimalResult, refine
 from acrobot_ocp.problem import PROBLEM_KEYS
 from acrobot_ocp.terminal import TARGETS, Target, TargetAcrobot, base_model, terminal_jacobian
 
@@ -31,17 +31,24 @@ def _origin_time(x: float, v: float, beta: float) -> float:
     return (v + 2.0 * math.sqrt(beta * x + v * v / 2.0)) / beta
 
 
-def test_double_integrator_to_the_origin_closed_form():
-    z0, beta = (1.0, 0.5), 1.0
-    exact = _origin_time(*z0, beta)  # 0.5 + 2 sqrt(1.125) = 2.62132...
-    problem = Problem(DoubleIntegrator(), np.array(z0), beta=beta, target="upright")
-    assert problem.terminal_set == Target.point([0.0, 0.0])
+def _direct_and_optimal(problem: Problem, exact: float) -> OptimalResult:
+    """The direct and the refined solutions, both at the closed-form time ``exact``; the
+    refined one is returned."""
     direct = solve_min_time(problem, tf_max=10.0)
     assert direct.success
     assert direct.tf == pytest.approx(exact, abs=DIRECT_TOL)
     result = refine(problem)
     assert result.status == "optimal"
     assert result.tf == pytest.approx(exact, abs=OPTIMAL_TOL)
+    return result
+
+
+def test_double_integrator_to_the_origin_closed_form():
+    z0, beta = (1.0, 0.5), 1.0
+    exact = _origin_time(*z0, beta)  # 0.5 + 2 sqrt(1.125) = 2.62132...
+    problem = Problem(DoubleIntegrator(), np.array(z0), beta=beta, target="upright")
+    assert problem.terminal_set == Target.point([0.0, 0.0])
+    result = _direct_and_optimal(problem, exact)
     assert result.arc_controls == (-1.0, 1.0)
     assert result.switch_times == pytest.approx([(z0[1] + math.sqrt(1.125)) / beta], abs=1e-10)
     assert result.pmp is not None and result.pmp.max_residual <= 1e-8
@@ -63,12 +70,7 @@ def test_double_integrator_to_a_disc_closed_form(v0, r, beta):
     exact = (v0 - r) / beta
     problem = _disc_problem(v0, r, beta)
     assert problem.S(problem.z0) < 0.0 and problem.terminal_set.scalar
-    direct = solve_min_time(problem, tf_max=10.0)
-    assert direct.success
-    assert direct.tf == pytest.approx(exact, abs=DIRECT_TOL)
-    result = refine(problem)
-    assert result.status == "optimal"
-    assert result.tf == pytest.approx(exact, abs=OPTIMAL_TOL)
+    result = _direct_and_optimal(problem, exact)
     assert result.arc_controls == (-beta,)
     z_tf = result.trajectory.z[-1]
     assert z_tf == pytest.approx([0.0, r], abs=1e-9)
