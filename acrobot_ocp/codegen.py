@@ -23,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import inspect
+import math
 import os
 import platform
 import shutil
@@ -33,15 +34,21 @@ import warnings
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import CodeType
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
-import sympy as sp
 
 from .caching import model_cache
 from .disk_cache import cache_dir, find_cached, read_entry, store_entry
-from .model import SymbolicModel, derivation_key, derive
+from .model import derivation_key, derive
 from .params import AcrobotParams
+
+if TYPE_CHECKING:  # sympy prints the functions once; a warm run only reads what it printed
+    import sympy as sp
+
+    from .model import SymbolicModel
 
 __all__ = [
     "FUNCTION_NAMES",
@@ -71,8 +78,24 @@ _CASADI_MATH = {
 }
 
 
+#: Shape of each function's value and whether it takes the costate, fixed by the derivation
+#: (four states; checked against it by the tests): with these and the printed sources, a run
+#: builds every back end without sympy.
+SIGNATURES: dict[str, tuple[tuple[int, ...], bool]] = {
+    "f": ((4,), False),
+    "jac_f": ((4, 4), False),
+    "energy": ((1,), False),
+    "chi": ((1,), False),
+    "grad_S": ((4,), False),
+    "hess_S": ((4, 4), False),
+    "lam_f_zz": ((4, 4), True),
+}
+
+
 def _sources(model: SymbolicModel) -> dict[str, tuple[sp.Matrix, bool]]:
     """Expression and whether it takes the costate, per function name."""
+    import sympy as sp
+
     return {
         "f": (model.f, False),
         "jac_f": (model.jac_f, False),
@@ -82,6 +105,10 @@ def _sources(model: SymbolicModel) -> dict[str, tuple[sp.Matrix, bool]]:
         "hess_S": (model.hess_S, False),
         "lam_f_zz": (model.lam_f_zz, True),
     }
+
+
+#: The modules the scalar and vectorised back ends print for.
+_MODULES = {"math": math, "numpy": np}
 
 
 def _modules(module: str) -> list[object] | str:
@@ -112,17 +139,43 @@ def _printed() -> dict[tuple[str, str], str]:
 def _namespace(module: str) -> dict[str, object]:
     """The globals lambdify gives the functions it prints for ``module`` (``sin`` and the like
     bound to that module's functions)."""
+    import sympy as sp
+
     x = sp.Symbol("x")
     return dict(sp.lambdify([x], x, modules=_modules(module)).__globals__)
 
 
+def _global_names(code: CodeType) -> set[str]:
+    names = set(code.co_names)
+    for const in code.co_consts:
+        if isinstance(const, CodeType):
+            names |= _global_names(const)
+    return names
+
+
+def _plain_namespace(code: CodeType, module: str) -> dict[str, object] | None:
+    """The globals a printed function uses, taken from ``module`` itself, as lambdify binds
+    them (``sin`` is ``math.sin``, ``numpy.sin`` or ``casadi.sin``); ``None`` when the code
+    uses a name the module lacks (then lambdify's own namespace serves)."""
+    table: dict[str, object] = _CASADI_MATH if module == "casadi" else vars(_MODULES[module])
+    namespace = {}
+    for name in _global_names(code) - {"_lambdifygenerated"}:
+        if name not in table:
+            return None
+        namespace[name] = table[name]
+    return namespace
+
+
 def _from_source(source: str, module: str) -> Callable[..., list] | None:
     """The function of a printed source, in the namespace lambdify gives ``module``."""
-    namespace = dict(_namespace(module))
     try:
         # Our own printed code, read back only when its checksum and key match (as the
         # compiled library beside it is loaded).
-        exec(compile(source, "<acrobot_ocp lambdified>", "exec"), namespace)
+        code = compile(source, "<acrobot_ocp lambdified>", "exec")
+        namespace = _plain_namespace(code, module)
+        if namespace is None:
+            namespace = dict(_namespace(module))
+        exec(code, namespace)
         fn = namespace["_lambdifygenerated"]
     except Exception:  # a source that does not run is printed again
         return None
@@ -133,14 +186,16 @@ def _from_source(source: str, module: str) -> Callable[..., list] | None:
 def _lambdified(name: str, module: str) -> tuple[Callable[..., list], tuple[int, ...]]:
     """Lambdify one model function, with the constants as trailing arguments (cached in memory,
     and its printed source on disk)."""
-    model = derive()
-    expr, with_lam = _sources(model)[name]
     # Column vectors come out as 1-D arrays, matrices as 2-D.
-    shape: tuple[int, ...] = (expr.shape[0],) if expr.shape[1] == 1 else tuple(expr.shape)
+    shape, with_lam = SIGNATURES[name]
     printed = _printed()
     source = printed.get((name, module))
     fn = _from_source(source, module) if isinstance(source, str) else None
     if fn is None:
+        import sympy as sp
+
+        model = derive()
+        expr = _sources(model)[name][0]
         args = [*model.z, *(model.lam if with_lam else []), *model.constants]
         fn = sp.lambdify(args, list(expr), modules=_modules(module), cse=True)
         with contextlib.suppress(OSError, TypeError):  # no source to keep: print next time
@@ -177,7 +232,7 @@ def _casadi_function(
     z = ca.SX.sym("z", 4)
     inputs = [z]
     zs = [z[i] for i in range(4)]
-    if _sources(derive())[name][1]:
+    if SIGNATURES[name][1]:
         lam = ca.SX.sym("lam", 4)
         inputs.append(lam)
         zs += [lam[i] for i in range(4)]

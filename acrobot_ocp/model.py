@@ -22,11 +22,13 @@ import importlib.metadata
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-
-import sympy as sp
+from typing import TYPE_CHECKING
 
 from .caching import model_cache
 from .disk_cache import cache_dir, load_entry, read_entry, store_entry
+
+if TYPE_CHECKING:  # sympy is imported by the derivation only: a warm run reads its result
+    import sympy as sp
 
 __all__ = [
     "SymbolicModel",
@@ -42,6 +44,8 @@ __all__ = [
 
 def physical_symbols() -> dict[str, sp.Symbol]:
     """The physical parameter symbols ``m1 m2 l1 l2 lc1 lc2 I1 I2 g b1 b2`` (positive reals)."""
+    import sympy as sp
+
     names = ["m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2", "g"]
     out = {n: sp.Symbol(n, positive=True) for n in names}
     out.update({n: sp.Symbol(n, nonnegative=True) for n in ("b1", "b2")})
@@ -118,6 +122,8 @@ def _lagrangian_physical() -> tuple[sp.Matrix, sp.Expr, sp.Matrix]:
     Returns ``(D, V, z_angles)`` with the angles ``(z1, z2)``; ``q1 = z1 + pi/2`` is measured
     from the horizontal, ``q2`` relative to link 1.
     """
+    import sympy as sp
+
     s = physical_symbols()
     z1, z2 = sp.symbols("z1 z2", real=True)
     qd1, qd2 = sp.symbols("qdot1 qdot2", real=True)
@@ -155,6 +161,8 @@ def _to_constants(expr: sp.Expr, c: dict[str, sp.Symbol]) -> sp.Expr:
     The map ``(m1, m2, l1, I1, I2) -> (c1 .. c5)`` at fixed ``lc1, lc2`` is invertible; after the
     inverse substitution ``lc1`` and ``lc2`` must cancel, which is checked.
     """
+    import sympy as sp
+
     s = physical_symbols()
     m2 = c["c5"] / s["lc2"]
     l1 = c["c3"] / c["c5"]
@@ -263,6 +271,8 @@ def _derive() -> SymbolicModel:
     so that ``zdot = f(z) + b u`` with ``b = (0, 0, 0, 1)``. Without damping
     ``dE/dt = chi u`` with ``chi = (D^-1 p)_2`` (passivity).
     """
+    import sympy as sp
+
     _DERIVATIONS[0] += 1
     s = physical_symbols()
     c = {f"c{i}": sp.Symbol(f"c{i}", positive=True) for i in range(1, 6)}

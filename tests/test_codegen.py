@@ -200,19 +200,21 @@ z, lam = rng.normal(size=(20, 4)), rng.normal(size=(20, 4))
 parts = [a.f(z), a.jac_f(z), a.lam_f_zz(z, lam), a.f(z[0]), a.lam_f_zz(z[0], lam[0]),
          np.array(a.casadi["lam_f_zz"](z[0], lam[0])),
          np.array(a.parametric["f"](z[1], a.parameter_vector))]
-print(derivation_count(), np.concatenate([np.ravel(p) for p in parts]).tobytes().hex())
+print(derivation_count(), "sympy" in sys.modules,
+      np.concatenate([np.ravel(p) for p in parts]).tobytes().hex())
 """
 
 
 def test_disk_cache_of_the_derivation_gives_the_same_numbers(tmp_path):
-    """A fresh process on a warm cache derives nothing and evaluates bit for bit what the
-    first one did; a damaged cache entry is rebuilt, with the same numbers."""
+    """A fresh process on a warm cache derives nothing, does not import sympy, and evaluates
+    bit for bit what the first one did; a damaged cache entry is rebuilt, with the same
+    numbers."""
     import os
     import sys
 
     env = {**os.environ, "ACROBOT_OCP_CACHE": str(tmp_path)}
 
-    def run() -> tuple[str, str]:
+    def run() -> tuple[str, str, str]:
         out = subprocess.run(
             [sys.executable, "-c", _PRINT_VALUES],
             capture_output=True,
@@ -221,13 +223,37 @@ def test_disk_cache_of_the_derivation_gives_the_same_numbers(tmp_path):
             env=env,
             timeout=600,
         ).stdout.split()
-        return out[0], out[1]
+        return out[0], out[1], out[2]
 
-    derived, cold = run()
-    assert derived == "1"
+    derived, used_sympy, cold = run()
+    assert (derived, used_sympy) == ("1", "True")
     entries = sorted(p.name for p in tmp_path.glob("*.pickle"))
     assert [n.split("_")[0] for n in entries] == ["derivation", "lambdified"]
-    assert run() == ("0", cold)
+    assert run() == ("0", "False", cold)
     for entry in tmp_path.glob("*.pickle"):
         entry.write_bytes(entry.read_bytes()[:-7])  # truncated: fails its checksum
-    assert run() == ("1", cold)
+    assert run() == ("1", "True", cold)
+
+
+def test_printed_functions_need_no_sympy_to_run():
+    """What a warm run reads instead of the derivation: the value shapes of
+    ``codegen.SIGNATURES`` are the derivation's, and a printed source gets the very
+    functions lambdify would bind (``math.sin``, ``numpy.sin``, ``casadi.sin``), so it
+    computes the same numbers."""
+    from acrobot_ocp.model import derive
+
+    model = derive()
+    for name, (shape, with_lam) in codegen.SIGNATURES.items():
+        expr, takes_lam = codegen._sources(model)[name]
+        rows, cols = expr.shape
+        assert shape == ((rows,) if cols == 1 else (rows, cols)) and with_lam == takes_lam
+    for module in ("math", "numpy", "casadi"):
+        codegen._lambdified("f", module)  # printed (and kept) if this cache lacks it
+        source = codegen._printed()[("f", module)]
+        code = compile(source, "<printed>", "exec")
+        plain = codegen._plain_namespace(code, module)
+        assert plain is not None and {"sin", "cos"} <= set(plain)
+        bound = codegen._namespace(module)
+        assert all(plain[k] is bound[k] for k in plain), module
+    # A name the module lacks leaves it to lambdify's namespace.
+    assert codegen._plain_namespace(compile("x = besselj(1)", "<p>", "exec"), "math") is None
