@@ -13,6 +13,7 @@ import math
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +24,7 @@ from .interrupts import check_interrupted
 from .io import to_plain
 from .ocp import OCPResult, solve_min_time
 from .optimal import OptimalResult, refine
+from .parallel import Executor, default_processes, executor_for
 from .pmp import PMPReport, verify
 from .problem import Problem
 from .simulate import Trajectory, simulate
@@ -367,6 +369,36 @@ class _Stages:
         check_interrupted()  # a solver inside the stage may have swallowed Ctrl-C
         return out
 
+    def side_by_side(
+        self,
+        executor: Executor,
+        here: tuple[str, Callable[[], Any]],
+        there: tuple[str, Callable[[], Any]],
+    ) -> tuple[Any, Any]:
+        """Two independent stages at once, ``there`` in a forked child (see
+        :meth:`~acrobot_ocp.parallel.Serial.side_by_side`): the results, times and failures
+        are those of ``run(*there)`` then ``run(*here)``."""
+        there_stage, there_fn = there
+
+        def attempt() -> tuple[Any, str | None, float]:
+            start = time.perf_counter()
+            try:
+                return there_fn(), None, time.perf_counter() - start
+            except Exception as exc:  # recorded as data, in this process's order
+                failure = f"{there_stage} raised {type(exc).__name__}: {exc}"
+                return None, failure, time.perf_counter() - start
+
+        before = len(self.failures)
+        self.times.setdefault(there_stage, 0.0)  # listed first, as if run first
+        both: tuple[Any, tuple[Any, str | None, float]] = executor.side_by_side(
+            lambda: self.run(*here), attempt
+        )
+        here_out, (there_out, failure, seconds) = both
+        self.times[there_stage] += seconds
+        if failure is not None:
+            self.failures.insert(before, failure)
+        return here_out, there_out
+
 
 def _direct_without_feedback(problem: Problem, N: int) -> OCPResult:
     """The direct problem from a constant start, for a case the feedback law cannot finish:
@@ -432,13 +464,21 @@ def compare_case(problem: Problem, *, N: int | None = None, seed: int = 0) -> Ca
     stages = _Stages()
     feedback = stages.run("feedback", lambda: simulate(problem).energy_phase())
     fb_ok = feedback is not None and feedback.success
-    feedback_pmp = None
-    if feedback is not None:
-        feedback_pmp = stages.run("feedback_pmp", lambda: verify(problem, feedback))
     if fb_ok:
-        direct = stages.run("direct", lambda: solve_min_time(problem, guess=feedback, N=N))
+        solve_direct = partial(solve_min_time, problem, guess=feedback, N=N)
     else:
-        direct = stages.run("direct", lambda: _direct_without_feedback(problem, N))
+        solve_direct = partial(_direct_without_feedback, problem, N)
+    feedback_pmp = None
+    if feedback is None:
+        direct = stages.run("direct", solve_direct)
+    else:
+        # The energy law's Pontryagin check and the direct solve only share the feedback
+        # trajectory: the check runs beside the solve (a single-threaded IPOPT).
+        direct, feedback_pmp = stages.side_by_side(
+            executor_for(default_processes()),
+            ("direct", solve_direct),
+            ("feedback_pmp", partial(verify, problem, feedback)),
+        )
     optimal = stages.run(
         "optimal",
         lambda: refine(problem, direct, feedback=feedback if fb_ok else None, seed=seed),

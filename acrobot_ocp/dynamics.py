@@ -19,7 +19,7 @@ from __future__ import annotations
 from collections.abc import Hashable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -114,6 +114,11 @@ class Acrobot:
 
         Equal keys mean interchangeable models, so solver caches are shared between them."""
         return (self.params, self.functions.compiled is not None)
+
+    def __reduce__(self) -> tuple[object, tuple[Any, ...]]:
+        # Pickled as its parameters (the generated functions are closures): a result sent
+        # back by a forked worker unpickles to this process's cached model of them.
+        return (_cached, self.cache_key)
 
     @property
     def name(self) -> str:

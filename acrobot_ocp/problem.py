@@ -308,6 +308,18 @@ class Problem:
         """A copy with some fields changed (validated again)."""
         return replace(self, **changes)
 
+    def __getstate__(self) -> dict[str, Any]:
+        # The frozen settings tables are read-only views, which do not pickle.
+        state = dict(self.__dict__)
+        state["settings"] = {k: dict(v) for k, v in self.settings.items()}
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        for key, value in state.items():
+            object.__setattr__(self, key, value)
+        frozen = MappingProxyType({k: MappingProxyType(v) for k, v in state["settings"].items()})
+        object.__setattr__(self, "settings", frozen)
+
     def to_dict(self) -> dict[str, Any]:
         """Plain-data description (model name and parameters, z0, beta, eps, delta, settings;
         with a target other than ``"energy"`` also ``target`` and ``target_set``)."""

@@ -161,6 +161,10 @@ class TargetAcrobot(Acrobot):
         """The acrobot's key and the target: solvers built for one target serve only it."""
         return (*Acrobot.cache_key.fget(self), self.target)  # type: ignore[attr-defined]
 
+    def __reduce__(self) -> tuple[object, tuple[Any, ...]]:
+        # As the acrobot's parameters and the target (see Acrobot.__reduce__).
+        return (with_target, (base_model(self), self.target))
+
     def terminal_function(self, eps: float) -> ca.Function:
         """CasADi ``z -> g(z)`` of the target (the surface ``S`` for ``"energy"``)."""
         if self.target.kind == "energy":

@@ -161,6 +161,38 @@ def test_a_stage_that_raises_is_recorded_not_raised(monkeypatch):
     assert doc["cases"][0]["gap_percent"] is None or np.isnan(doc["cases"][0]["gap_percent"])
 
 
+def test_the_feedback_check_beside_the_direct_solve_records_its_failure(monkeypatch):
+    """The energy law's PMP check runs in a forked child beside the direct solve: its
+    exception still ends in the message, in stage order, and the direct solution is kept."""
+    import acrobot_ocp.compare as compare
+
+    def broken_verify(*args, **kwargs):
+        raise RuntimeError("no costate")
+
+    monkeypatch.setattr(compare, "verify", broken_verify)
+    case = compare_case(load_problem("table1_case3.toml"), N=30)
+    assert case.feedback_pmp is None and case.direct is not None and case.direct.success
+    assert case.message.startswith("feedback_pmp raised RuntimeError: no costate")
+    assert list(case.stage_times) == ["feedback", "feedback_pmp", "direct", "optimal"]
+    assert all(t >= 0.0 for t in case.stage_times.values())
+
+
+def test_the_feedback_check_pickles_back_unchanged():
+    """The forked child sends the report back pickled (else the check is made again here,
+    after the direct solve): it arrives whole, with this process's model."""
+    import pickle
+
+    import acrobot_ocp.compare as compare
+
+    problem = load_problem("table1_case3.toml")
+    feedback = compare.simulate(problem).energy_phase()
+    here = compare.verify(problem, feedback)
+    there = pickle.loads(pickle.dumps(here))
+    assert there.problem.model is problem.model
+    assert there.max_residual == here.max_residual and there.satisfied == here.satisfied
+    np.testing.assert_array_equal(there.lam_tf, here.lam_tf)
+
+
 #: A case the energy law cannot finish: at the hanging rest with no kick (delta = 0) it stays
 #: there. Its direct and optimal problems are well posed; the settings keep them short.
 NO_KICK = """name = "rest_no_kick"

@@ -180,6 +180,26 @@ def test_eps_limit_is_the_energy_range():
         Problem(model, [math.pi, 0, 0, 0], beta=1.0, eps=gap)
 
 
+def test_a_problem_pickles_as_its_data(tmp_path):
+    """What a forked worker sends back (a PMP report, a result) holds its problem: it
+    unpickles to the same data, with this process's cached model and frozen settings."""
+    import pickle
+
+    p = load_problem(_write(tmp_path, GOOD + "[direct]\nN = 50\n")).replace(target="upright")
+    q = pickle.loads(pickle.dumps(p))
+    assert q.name == p.name and q.beta == p.beta and q.eps == p.eps and q.delta == p.delta
+    np.testing.assert_array_equal(q.z0, p.z0)
+    assert q.section("direct") == {"N": 50}
+    with pytest.raises(TypeError):
+        q.section("direct")["N"] = 10  # type: ignore[index]
+    assert q.terminal_set.kind == "upright" and q.terminal_set.how == p.terminal_set.how
+    np.testing.assert_array_equal(q.terminal_set.center, p.terminal_set.center)
+    assert type(q.model) is type(p.model) and q.model.params == p.model.params
+    plain = make_acrobot()
+    assert pickle.loads(pickle.dumps(plain)) is plain
+    np.testing.assert_array_equal(q.S(q.z0), p.S(p.z0))
+
+
 def test_problem_constructor_validation():
     model = make_acrobot()
     with pytest.raises(ValueError, match=r"z0 must be one state"):
