@@ -9,6 +9,7 @@ as a median over repeats, against a baseline measured in the same run:
   the same without a prebuilt cache (an editable install, or a build without a compiler),
   which compiles at run time;
 * the prebuild itself, which ``pip install`` runs once;
+* ``compare`` on the whole of Table I (the quick start's command), warm, against the one case;
 * ``compare`` on a never-seen parameter set (a model file with a new ``m2`` each repeat)
   against the default preset, both on a warm cache: the compiled code takes the parameters as
   an input, so a new model should compile nothing;
@@ -43,6 +44,8 @@ from benchmarks._harness import machine_header, markdown_table  # noqa: E402
 
 #: The problem every ``compare`` of the benchmark solves (one case keeps the run in minutes).
 PROBLEM = ROOT / "problems" / "table1_case1.toml"
+#: The suite of the quick start's ``acrobot-ocp compare``, timed warm.
+TABLE1 = ROOT / "problems" / "table1.toml"
 
 
 def _cli() -> list[str]:
@@ -88,7 +91,7 @@ def _median(times: list[float]) -> float:
 
 
 def main(quick: bool = False) -> str:
-    """Run the four comparisons and return the Markdown table (with a machine header)."""
+    """Run the comparisons and return the Markdown table (with a machine header)."""
     repeat = 1 if quick else 3
     cli = _cli()
     rng = random.Random(20261220)
@@ -110,6 +113,10 @@ def main(quick: bool = False) -> str:
         rows[-1] += [w, _median(cold) / w]
         rows.append(["prebuild (once, at pip install)", prebuild, "compare, warm cache"])
         rows[-1] += [w, prebuild / w]
+
+        table1 = [_run([*cli, "compare", str(TABLE1)], warm) for _ in range(repeat)]
+        rows.append(["compare table1.toml (3 cases), warm", _median(table1)])
+        rows[-1] += [f"compare {PROBLEM.name}, warm", w, _median(table1) / w]
 
         new = [
             _run([*cli, "compare", str(_new_model_problem(tmp_path, rng))], warm)
