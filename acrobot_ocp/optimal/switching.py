@@ -456,9 +456,12 @@ def _polish(
         )
         s.iterations += it
         s.notes.append(f"Newton with the accurate Hessian {nstatus} in {it} iteration(s)")
-    if nstatus != "converged" and float(np.sum(s.d_sol)) > ms_horizon:
-        # Long horizon: IPOPT on the accurate grid by multiple shooting, from the search's
-        # nodes (no trust box: the search's solution is already in the basin).
+    _, ng = terminal_constraint(problem.model, problem.eps)
+    if nstatus != "converged" and (float(np.sum(s.d_sol)) > ms_horizon or ng > 1):
+        # Long horizon, or a point target (the final state's sensitivity to the durations,
+        # 1e4 and more, lifts the single flow's round-off in g above Newton's tolerance):
+        # IPOPT on the accurate grid by multiple shooting, from the search's nodes (no trust
+        # box: the search's solution is already in the basin).
         layout = layout_for(s.d_sol, h_max)
         states = node_states(problem, s.controls, s.d_sol, layout, stages, s.nodes())
         d_re, nu_re, re_status, it, _, violation, nodes = solve_in_box_ms(
