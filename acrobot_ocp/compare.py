@@ -397,6 +397,7 @@ class _Stages:
         self.times[there_stage] += seconds
         if failure is not None:
             self.failures.insert(before, failure)
+        check_interrupted()  # the check, run here when no child could, may have swallowed it
         return here_out, there_out
 
 

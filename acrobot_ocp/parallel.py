@@ -135,7 +135,10 @@ def side_by_side(here: Callable[[], T], there: Callable[[], U], *, fork: bool) -
     if not fork:
         return here(), there()
     ctx = multiprocessing.get_context("fork")
-    receive, send = ctx.Pipe(duplex=False)
+    try:
+        receive, send = ctx.Pipe(duplex=False)
+    except OSError:  # no pipe (out of file descriptors): no child either
+        return here(), there()
     child = ctx.Process(target=_send_result, args=(there, send, os.getpid()), daemon=True)
     try:
         child.start()
@@ -148,7 +151,7 @@ def side_by_side(here: Callable[[], T], there: Callable[[], U], *, fork: bool) -
         first = here()
         try:
             second = receive.recv()
-        except EOFError:  # the child died or raised: no result came
+        except Exception:  # no result came whole (the child died or raised, or mid-send)
             second = there()
     except BaseException:
         child.kill()

@@ -319,6 +319,9 @@ class Problem:
             object.__setattr__(self, key, value)
         frozen = MappingProxyType({k: MappingProxyType(v) for k, v in state["settings"].items()})
         object.__setattr__(self, "settings", frozen)
+        z0 = np.array(state["z0"], dtype=float)
+        z0.setflags(write=False)  # as __post_init__ leaves it
+        object.__setattr__(self, "z0", z0)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-data description (model name and parameters, z0, beta, eps, delta, settings;

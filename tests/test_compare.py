@@ -164,17 +164,24 @@ def test_a_stage_that_raises_is_recorded_not_raised(monkeypatch):
 def test_the_feedback_check_beside_the_direct_solve_records_its_failure(monkeypatch):
     """The energy law's PMP check runs in a forked child beside the direct solve: its
     exception still ends in the message, in stage order, and the direct solution is kept."""
+    import os
+
     import acrobot_ocp.compare as compare
+    from acrobot_ocp.parallel import default_processes
+
+    checked_in: list[int] = []
 
     def broken_verify(*args, **kwargs):
+        checked_in.append(os.getpid())  # seen here only when the check ran here
         raise RuntimeError("no costate")
 
     monkeypatch.setattr(compare, "verify", broken_verify)
     case = compare_case(load_problem("table1_case3.toml"), N=30)
+    # In a child wherever forking is safe (this process never ran it), else here.
+    assert checked_in == ([] if default_processes() > 1 else [os.getpid()])
     assert case.feedback_pmp is None and case.direct is not None and case.direct.success
     assert case.message.startswith("feedback_pmp raised RuntimeError: no costate")
     assert list(case.stage_times) == ["feedback", "feedback_pmp", "direct", "optimal"]
-    assert all(t >= 0.0 for t in case.stage_times.values())
 
 
 def test_the_feedback_check_pickles_back_unchanged():

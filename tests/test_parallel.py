@@ -33,6 +33,26 @@ def test_a_child_that_dies_costs_time_not_the_result():
     assert side_by_side(lambda: 1, dies_in_the_child, fork=True) == (1, 42)
 
 
+def _unpicklable_here() -> None:
+    raise ValueError("cannot rebuild this here")
+
+
+class _ArrivesBroken:
+    """Pickles in the child, fails to unpickle in the parent."""
+
+    def __reduce__(self):
+        return (_unpicklable_here, ())
+
+
+def test_a_result_that_does_not_arrive_whole_is_computed_here():
+    parent = os.getpid()
+
+    def result():
+        return _ArrivesBroken() if os.getpid() != parent else "computed here"
+
+    assert side_by_side(lambda: 1, result, fork=True) == (1, "computed here")
+
+
 def test_an_error_in_the_child_is_raised_here():
     calls = []
 

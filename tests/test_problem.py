@@ -189,6 +189,7 @@ def test_a_problem_pickles_as_its_data(tmp_path):
     q = pickle.loads(pickle.dumps(p))
     assert q.name == p.name and q.beta == p.beta and q.eps == p.eps and q.delta == p.delta
     np.testing.assert_array_equal(q.z0, p.z0)
+    assert not q.z0.flags.writeable
     assert q.section("direct") == {"N": 50}
     with pytest.raises(TypeError):
         q.section("direct")["N"] = 10  # type: ignore[index]

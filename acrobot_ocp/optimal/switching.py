@@ -458,8 +458,9 @@ def _polish(
         s.notes.append(f"Newton with the accurate Hessian {nstatus} in {it} iteration(s)")
     _, ng = terminal_constraint(problem.model, problem.eps)
     if nstatus != "converged" and (float(np.sum(s.d_sol)) > ms_horizon or ng > 1):
-        # Long horizon, or a point target (the final state's sensitivity to the durations,
-        # 1e4 and more, lifts the single flow's round-off in g above Newton's tolerance):
+        # Long horizon, or a target of several conditions such as a point (the final state's
+        # sensitivity to the durations, 1e4 and more on the acrobot, lifts the single flow's
+        # round-off in g above Newton's tolerance):
         # IPOPT on the accurate grid by multiple shooting, from the search's nodes (no trust
         # box: the search's solution is already in the basin).
         layout = layout_for(s.d_sol, h_max)
