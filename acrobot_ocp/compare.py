@@ -346,6 +346,15 @@ class Comparison:
 CONSTANT_START_TF_MAX = 20.0
 
 
+def _attempt(stage: str, fn: Callable[[], Any]) -> tuple[Any, str | None, float]:
+    """``fn()``, its failure's text (``None`` when it returned) and its wall time, s."""
+    start = time.perf_counter()
+    try:
+        return fn(), None, time.perf_counter() - start
+    except Exception as exc:  # recorded as data: the other stages and cases go on
+        return None, f"{stage} raised {type(exc).__name__}: {exc}", time.perf_counter() - start
+
+
 class _Stages:
     """Runs the stages of one case, timing each and recording its failure instead of raising.
 
@@ -358,14 +367,10 @@ class _Stages:
         self.failures: list[str] = []
 
     def run(self, stage: str, fn: Callable[[], Any]) -> Any:
-        start = time.perf_counter()
-        try:
-            out = fn()
-        except Exception as exc:  # recorded as data: the other stages and cases go on
-            self.failures.append(f"{stage} raised {type(exc).__name__}: {exc}")
-            out = None
-        finally:
-            self.times[stage] = self.times.get(stage, 0.0) + time.perf_counter() - start
+        out, failure, seconds = _attempt(stage, fn)
+        self.times[stage] = self.times.get(stage, 0.0) + seconds
+        if failure is not None:
+            self.failures.append(failure)
         check_interrupted()  # a solver inside the stage may have swallowed Ctrl-C
         return out
 
@@ -378,20 +383,12 @@ class _Stages:
         """Two independent stages at once, ``there`` in a forked child (see
         :meth:`~acrobot_ocp.parallel.Serial.side_by_side`): the results, times and failures
         are those of ``run(*there)`` then ``run(*here)``."""
-        there_stage, there_fn = there
-
-        def attempt() -> tuple[Any, str | None, float]:
-            start = time.perf_counter()
-            try:
-                return there_fn(), None, time.perf_counter() - start
-            except Exception as exc:  # recorded as data, in this process's order
-                failure = f"{there_stage} raised {type(exc).__name__}: {exc}"
-                return None, failure, time.perf_counter() - start
-
+        there_stage = there[0]
         before = len(self.failures)
         self.times.setdefault(there_stage, 0.0)  # listed first, as if run first
+        # The child's failure comes back as data and is recorded here, in stage order.
         both: tuple[Any, tuple[Any, str | None, float]] = executor.side_by_side(
-            lambda: self.run(*here), attempt
+            lambda: self.run(*here), partial(_attempt, *there)
         )
         here_out, (there_out, failure, seconds) = both
         self.times[there_stage] += seconds

@@ -155,6 +155,11 @@ def _checked_settings(settings: object) -> Mapping[str, Mapping[str, Any]]:
         if not isinstance(table, Mapping):
             raise ValueError(f"settings [{section}] must be a table, got {table!r}")
         OPTIONS[section].from_table(table)
+    return _frozen(settings)
+
+
+def _frozen(settings: Mapping[str, Mapping[str, Any]]) -> Mapping[str, Mapping[str, Any]]:
+    """Read-only views of the settings tables (copies of them, so the caller's stay theirs)."""
     return MappingProxyType({k: MappingProxyType(dict(v)) for k, v in settings.items()})
 
 
@@ -317,11 +322,8 @@ class Problem:
     def __setstate__(self, state: dict[str, Any]) -> None:
         for key, value in state.items():
             object.__setattr__(self, key, value)
-        frozen = MappingProxyType({k: MappingProxyType(v) for k, v in state["settings"].items()})
-        object.__setattr__(self, "settings", frozen)
-        z0 = np.array(state["z0"], dtype=float)
-        z0.setflags(write=False)  # as __post_init__ leaves it
-        object.__setattr__(self, "z0", z0)
+        object.__setattr__(self, "settings", _frozen(state["settings"]))
+        self.z0.setflags(write=False)  # as __post_init__ leaves it (unpickled, it owns its data)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-data description (model name and parameters, z0, beta, eps, delta, settings;

@@ -456,8 +456,7 @@ def _polish(
         )
         s.iterations += it
         s.notes.append(f"Newton with the accurate Hessian {nstatus} in {it} iteration(s)")
-    _, ng = terminal_constraint(problem.model, problem.eps)
-    if nstatus != "converged" and (float(np.sum(s.d_sol)) > ms_horizon or ng > 1):
+    if nstatus != "converged" and (float(np.sum(s.d_sol)) > ms_horizon or s.nu.size > 1):
         # Long horizon, or a target of several conditions such as a point (the final state's
         # sensitivity to the durations, 1e4 and more on the acrobot, lifts the single flow's
         # round-off in g above Newton's tolerance):
