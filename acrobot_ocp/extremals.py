@@ -23,6 +23,7 @@ are near optima, the switching-time optimisation makes them exact.
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass
 from functools import partial
@@ -30,16 +31,17 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-from scipy.stats import norm, qmc
+import scipy
 
 from .caching import model_cache
+from .disk_cache import cache_dir, read_entry, store_entry
 from .dynamics import ParametricModel, parametric_model
 from .integrators import compile_step, costate_rhs, rk4
 from .io import to_plain
 from .parallel import Executor, ForkedProcesses, Serial
 from .problem import Problem
 
-__all__ = ["ExtremalField", "sample_extremals", "sample_field"]
+__all__ = ["ExtremalField", "costate_directions", "sample_extremals", "sample_field"]
 
 
 @model_cache(maxsize=8)
@@ -158,6 +160,45 @@ class ExtremalField:
         return plot_extremal_field(self, ax=ax)
 
 
+@model_cache(maxsize=4)
+def costate_directions(nx: int, samples: int, seed: int) -> np.ndarray:
+    """The initial costate directions of a field: ``samples`` unit vectors of ``R^nx``.
+
+    Parameters
+    ----------
+    nx : int
+        Dimension of the costate.
+    samples : int
+        Number of directions (a power of 2 keeps the Sobol points balanced).
+    seed : int
+        Seed of the Sobol scrambling.
+
+    Returns
+    -------
+    ndarray, shape (samples, nx)
+        Read-only.
+
+    Notes
+    -----
+    ``lam0 = n / |n|`` with ``n`` the inverse normal CDF of scrambled Sobol points in
+    ``[0, 1)^nx`` (uniform on the sphere). They depend on nothing else, so they are kept in
+    the disk cache (:mod:`~acrobot_ocp.disk_cache`): a warm run does not import
+    ``scipy.stats``, which takes longer than the whole field of a short swing-up.
+    """
+    key = f"{nx}|{samples}|{seed}|scipy {scipy.__version__}|numpy {np.__version__}"
+    name = f"field_directions_{hashlib.sha256(key.encode()).hexdigest()[:16]}.pickle"
+    lam0 = read_entry(name, key)
+    if not (isinstance(lam0, np.ndarray) and lam0.shape == (samples, nx)):
+        from scipy.stats import norm, qmc
+
+        points = qmc.Sobol(nx, scramble=True, seed=seed).random(samples)
+        lam0 = norm.ppf(np.clip(points, 1e-12, 1.0 - 1e-12))
+        lam0 /= np.linalg.norm(lam0, axis=1, keepdims=True)
+        store_entry(cache_dir() / name, key, lam0)
+    lam0.setflags(write=False)
+    return lam0
+
+
 def sample_extremals(
     problem: Problem,
     *,
@@ -196,8 +237,7 @@ def sample_extremals(
 
     Notes
     -----
-    Directions are ``lam0 = n / |n|`` with ``n`` the inverse normal CDF of scrambled Sobol
-    points in ``[0, 1)^nx`` (uniform on the sphere). Every step renormalises ``lam``; a hit is
+    The directions are :func:`costate_directions`. Every step renormalises ``lam``; a hit is
     a sign change of ``g`` from its sign at ``z0``, a switch a sign change of ``b^T lam``,
     both located by linear interpolation within the step.
     """
@@ -232,9 +272,7 @@ def sample_field(
     z0 = np.asarray(problem.z0, dtype=float)
     g0 = float(g_fun(z0))
     beta = float(problem.beta)
-    points = qmc.Sobol(nx, scramble=True, seed=seed).random(int(samples))
-    lam0 = norm.ppf(np.clip(points, 1e-12, 1.0 - 1e-12))
-    lam0 /= np.linalg.norm(lam0, axis=1, keepdims=True)
+    lam0 = costate_directions(nx, int(samples), int(seed))
     b = np.asarray(model.b, dtype=float).reshape(-1)
     # Directions with H(0) = lam^T (f + b u) > 0 are never optimal (H = -1 along a time-optimal
     # extremal), yet they are kept as starts: the earliest extremals of the others can miss

@@ -5,13 +5,16 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
 from acrobot_ocp import DoubleIntegrator, Problem, load_problem, plot_extremal_field
-from acrobot_ocp.extremals import sample_extremals
+from acrobot_ocp.extremals import costate_directions, sample_extremals
 from acrobot_ocp.optimal import refine
 
 #: The Table I optima of this toolkit (tests/test_compare.py, the README's quick start).
@@ -93,6 +96,31 @@ def test_the_field_is_deterministic_for_a_seed():
     assert np.allclose(np.linalg.norm(a.lam0, axis=1), 1.0)
     assert a.lam0.shape == (256, 4) and a.t_hit.shape == (256,)
     json.dumps(a.to_dict())
+
+
+def test_the_directions_are_read_back_from_the_disk_cache_bit_for_bit(tmp_path):
+    """A process that finds the directions in its disk cache reads them, exactly as the
+    Sobol draw gives them, without importing scipy.stats."""
+    from scipy.stats import norm, qmc
+
+    drawn = norm.ppf(np.clip(qmc.Sobol(3, scramble=True, seed=7).random(32), 1e-12, 1 - 1e-12))
+    drawn /= np.linalg.norm(drawn, axis=1, keepdims=True)
+    script = (
+        "import sys; from acrobot_ocp.extremals import costate_directions as c; "
+        "d = c(3, 32, 7); print(int('scipy.stats' in sys.modules), d.tobytes().hex())"
+    )
+    env = {**os.environ, "ACROBOT_OCP_CACHE": str(tmp_path), "ACROBOT_OCP_PREBUILT": ""}
+    runs = [
+        subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
+                       text=True, check=True).stdout.split()
+        for _ in range(2)
+    ]  # fmt: skip
+    assert [r[0] for r in runs] == ["1", "0"]  # drawn and stored, then read
+    assert len(list(tmp_path.glob("field_directions_*"))) == 1
+    for _, values in runs:
+        assert bytes.fromhex(values) == drawn.tobytes()
+    assert np.array_equal(costate_directions(3, 32, 7), drawn)
+    assert not costate_directions(3, 32, 7).flags.writeable
 
 
 def test_a_forked_field_is_the_serial_one():
