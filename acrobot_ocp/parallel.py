@@ -1,13 +1,16 @@
 """Forked worker processes, chosen as a strategy: :class:`Serial` or :class:`ForkedProcesses`.
 
 The algorithms (the multi-start search, the field of extremals, the checks of the optimal
-chain) take an executor and call the same two operations whatever it is:
+chain, the direct solve's first stage) take an executor and call the same operations
+whatever it is:
 
 - ``executor.pool(task, width)``: a context manager giving a map ``jobs -> [task(job) ...]``
   that lives for several batches (the search's rounds). Forked workers inherit ``task``
   (any closure: models and compiled solvers cannot be pickled cheaply, a fork inherits them
   for free); only the jobs and the results are pickled. Results come back in the jobs' order.
 - ``executor.side_by_side(here, there)``: ``(here(), there())``, ``there`` in a forked child.
+- ``executor.first_accepted(first, accept, fallback)``: ``first()`` if ``accept`` takes it,
+  else ``fallback()``, which a forked child has been computing since the call.
 
 A task's result depends only on its job, so both strategies give the same numbers. Should a
 worker die or a fork fail, the work is done in this process (the map's ``lost`` says why).
@@ -36,6 +39,7 @@ __all__ = [
     "become_worker",
     "default_processes",
     "executor_for",
+    "first_accepted",
     "fork_is_safe",
     "side_by_side",
     "terminate_workers",
@@ -124,6 +128,45 @@ def _send_result(there: Callable[[], Any], conn: Any, parent: int) -> None:
         conn.close()
 
 
+@contextmanager
+def _forked(there: Callable[[], Any]) -> Iterator[Connection | None]:
+    """A child forked now, running ``there`` and sending its result: the end of the pipe it
+    sends on, or ``None`` when no pipe or no child can be made. The child is killed when the
+    block ends (it has sent its result by then, or it is no longer wanted)."""
+    ctx = multiprocessing.get_context("fork")
+    try:
+        receive, send = ctx.Pipe(duplex=False)
+    except OSError:  # no pipe (out of file descriptors): no child either
+        yield None
+        return
+    child = ctx.Process(target=_send_result, args=(there, send, os.getpid()), daemon=True)
+    try:
+        child.start()
+    except OSError:
+        receive.close()
+        send.close()
+        yield None
+        return
+    send.close()
+    try:
+        yield receive
+    finally:
+        child.kill()
+        child.join()
+        receive.close()
+
+
+def _received(receive: Connection | None, there: Callable[[], U]) -> U:
+    """The child's result, else ``there()`` computed here: no child, or no result came whole
+    (the child died or raised, or mid-send)."""
+    if receive is not None:
+        try:
+            return cast(U, receive.recv())
+        except Exception:
+            pass
+    return there()
+
+
 def side_by_side(here: Callable[[], T], there: Callable[[], U], *, fork: bool) -> tuple[T, U]:
     """``(here(), there())``, with ``there`` in a forked child while ``here`` runs in this process.
 
@@ -134,32 +177,32 @@ def side_by_side(here: Callable[[], T], there: Callable[[], U], *, fork: bool) -
     """
     if not fork:
         return here(), there()
-    ctx = multiprocessing.get_context("fork")
-    try:
-        receive, send = ctx.Pipe(duplex=False)
-    except OSError:  # no pipe (out of file descriptors): no child either
-        return here(), there()
-    child = ctx.Process(target=_send_result, args=(there, send, os.getpid()), daemon=True)
-    try:
-        child.start()
-    except OSError:
-        receive.close()
-        send.close()
-        return here(), there()
-    send.close()
-    try:
+    with _forked(there) as receive:
         first = here()
-        try:
-            second = receive.recv()
-        except Exception:  # no result came whole (the child died or raised, or mid-send)
-            second = there()
-    except BaseException:
-        child.kill()
-        raise
-    finally:
-        child.join()
-        receive.close()
-    return first, second
+        return first, _received(receive, there)
+
+
+def first_accepted(
+    first: Callable[[], T],
+    accept: Callable[[T], bool],
+    fallback: Callable[[], U],
+    *,
+    fork: bool,
+) -> T | U:
+    """``first()`` if ``accept`` takes it, else ``fallback()``.
+
+    With ``fork``, ``fallback`` starts in a forked child at the call, beside ``first``: when
+    ``first()`` is refused, the fallback's result is ready or under way instead of only
+    beginning; when it is accepted, the child is killed. ``fallback`` must not depend on
+    ``first``'s outcome, so the result is the same either way; should the fork fail or the
+    child die or raise, ``fallback`` runs here after ``first``. An interrupt kills the child.
+    """
+    if not fork:
+        out = first()
+        return out if accept(out) else fallback()
+    with _forked(fallback) as receive:
+        out = first()
+        return out if accept(out) else _received(receive, fallback)
 
 
 class TaskMap(Protocol[J_contra, R]):
@@ -266,6 +309,10 @@ class Executor(Protocol):
 
     def side_by_side(self, here: Callable[[], T], there: Callable[[], U]) -> tuple[T, U]: ...
 
+    def first_accepted(
+        self, first: Callable[[], T], accept: Callable[[T], bool], fallback: Callable[[], U]
+    ) -> T | U: ...
+
 
 class Serial:
     """Everything in this process, in order."""
@@ -280,6 +327,12 @@ class Serial:
     def side_by_side(self, here: Callable[[], T], there: Callable[[], U]) -> tuple[T, U]:
         """``(here(), there())``."""
         return here(), there()
+
+    def first_accepted(
+        self, first: Callable[[], T], accept: Callable[[T], bool], fallback: Callable[[], U]
+    ) -> T | U:
+        """``first()`` if ``accept`` takes it, else ``fallback()``."""
+        return first_accepted(first, accept, fallback, fork=False)
 
 
 class ForkedProcesses(Serial):
@@ -312,6 +365,12 @@ class ForkedProcesses(Serial):
     def side_by_side(self, here: Callable[[], T], there: Callable[[], U]) -> tuple[T, U]:
         """``(here(), there())`` with ``there`` in a child forked now (:func:`side_by_side`)."""
         return side_by_side(here, there, fork=self.processes > 1)
+
+    def first_accepted(
+        self, first: Callable[[], T], accept: Callable[[T], bool], fallback: Callable[[], U]
+    ) -> T | U:
+        """:func:`first_accepted` with ``fallback`` in a child forked now."""
+        return first_accepted(first, accept, fallback, fork=self.processes > 1)
 
 
 def executor_for(processes: int) -> Serial:

@@ -5,25 +5,30 @@ next stage of a homotopy), and turns IPOPT's answer into physical quantities: ``
 states, controls, costates from the continuity multipliers, bound multipliers of the control,
 and the unscaled defects of the acceptance test. A :class:`Session` holds what the strategies
 of one :func:`~acrobot_ocp.ocp.solve_min_time` call share: the problem, the grid, the bound
-``tf_max``, the warm start, the attempts made so far and the time spent building NLPs.
+``tf_max``, the warm start, the attempts made so far, the time spent building NLPs, and the
+executor a strategy may run independent attempts on.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
 from ..interrupts import check_interrupted
 from ..ipopt import ipopt_options
+from ..parallel import Executor, Serial
 from ..problem import Problem
 from .transcription import Method, _Built, build_nlp
 from .warmstart import Guess, constant_guess, guess_from, state_scale
 
 __all__ = ["Attempt", "Session", "ipopt_options"]
+
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -203,6 +208,9 @@ class Session:
         Cache key of the terminal constraint (see :func:`~.transcription.build_nlp`).
     feas_tol : float
         Acceptance tolerance of the unscaled defects and terminal residual.
+    executor : Executor
+        Where a strategy may run work that does not depend on the attempt under way (see
+        :class:`~.strategies.RegularisedHomotopy`); default :class:`~acrobot_ocp.parallel.Serial`.
     """
 
     def __init__(
@@ -216,10 +224,12 @@ class Session:
         ipopt_warm: tuple[tuple[str, Any], ...],
         eps_key: float | None,
         feas_tol: float,
+        executor: Executor | None = None,
     ) -> None:
         self.problem, self.N, self.method, self.tf_max = problem, N, method, tf_max
         self.guess, self.ipopt, self.ipopt_warm = guess, ipopt, ipopt_warm
         self.eps_key, self.feas_tol = eps_key, feas_tol
+        self.executor: Executor = Serial() if executor is None else executor
         self.attempts: list[Attempt] = []
         self.build_time = 0.0
         #: The warm start on the grid of the problem proper.
@@ -237,6 +247,27 @@ class Session:
         built = build_nlp(self.problem.model, n, self.method, opts, self.eps_key)
         self.build_time += time.perf_counter() - t0
         return built
+
+    def apart(self, work: Callable[[], T]) -> tuple[T, list[Attempt], float]:
+        """``work()`` run as a branch of this session that may be dropped: its result, its
+        attempts and its build time are returned instead of logged (:meth:`adopt` logs
+        them), and it forks nothing. This is what a forked child runs, so a branch run here
+        and one run in a child leave the same log."""
+        n_before, build_before, executor = len(self.attempts), self.build_time, self.executor
+        self.executor = Serial()
+        try:
+            out = work()
+            return out, self.attempts[n_before:], self.build_time - build_before
+        finally:
+            del self.attempts[n_before:]
+            self.build_time, self.executor = build_before, executor
+
+    def adopt(self, branch: tuple[T, list[Attempt], float]) -> T:
+        """The result of a branch run :meth:`apart`, its attempts and build time now logged."""
+        out, attempts, build_time = branch
+        self.attempts.extend(attempts)
+        self.build_time += build_time
+        return out
 
     def run(
         self,

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from ..options import DirectOptions
+from ..parallel import default_processes, executor_for
 from ..problem import Problem
 from .attempt import Attempt, Session, ipopt_options
 from .result import OCPResult
@@ -153,6 +154,7 @@ def solve_min_time(
     fallback: bool | None = None,
     strategies: tuple[str, ...] | None = None,
     feas_tol: float = _FEAS_TOL,
+    processes: int | None = None,
 ) -> OCPResult:
     """Minimum-time transfer to the terminal set by direct multiple shooting and IPOPT.
 
@@ -186,6 +188,12 @@ def solve_min_time(
         Order of the strategies (default: all four, in the order of the Notes).
     feas_tol : float
         Acceptance tolerance on the unscaled continuity defects and ``|g(z_N)|``.
+    processes : int, optional
+        With more than one, the regularised homotopy from the later first-stage weights is
+        solved in a forked child while a weight's first stage runs, and used only if that
+        stage fails: the same result as trying the weights in turn, without waiting for each
+        failure first. Default :func:`~acrobot_ocp.parallel.default_processes` (1 in any
+        multiprocessing child, such as a sweep's worker).
 
     Returns
     -------
@@ -235,7 +243,7 @@ def solve_min_time(
         problem, opts.N, method_v, tf_max_v, guess,
         ipopt_options(opts.tol, opts.max_iter, _MAX_WALL),
         ipopt_options(opts.tol, opts.max_iter, _MAX_WALL, warm=True),
-        eps_key, feas_tol,
+        eps_key, feas_tol, executor_for(default_processes() if processes is None else processes),
     )  # fmt: skip
     accepted = _run_chain(session, strategies, opts.fallback)
     return _result(session, accepted, time.perf_counter() - start)

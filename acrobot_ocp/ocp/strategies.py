@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import partial
 from typing import Any, Protocol
 
 import numpy as np
@@ -95,16 +96,21 @@ RHO_START = (1e-1, 1.0, 10.0, 30.0, 3.0)
 BISECT = 2
 
 
+def _solved(a: Attempt) -> bool:
+    return a.ipopt_ok and a.feasible
+
+
 @dataclass(frozen=True)
 class RegularisedHomotopy:
     """``J = tf / T_ref + rho mean(v^2)``, smooth and strictly convex in the controls.
 
-    The first stage starts from the warm start with the weights of ``rho_start`` in turn;
-    each later stage from the previous primal-dual point, down to ``rhos[-1]``, then the
-    fixed-structure stage (:func:`fixed_structure`). A failed step is retried from the
-    previous stage's states and controls only (the primal-dual point can be too close to the
-    bounds for a stage that moves far), then halved in ``log rho``, at most ``bisect`` times
-    per step.
+    The first stage starts from the warm start with the weights of ``rho_start`` in turn
+    (the homotopy from the later weights runs beside a weight's stage, on the session's
+    executor, and is used only when that stage fails); each later stage starts from the
+    previous primal-dual point, down to ``rhos[-1]``, then the fixed-structure stage
+    (:func:`fixed_structure`). A failed step is retried from the previous stage's states and
+    controls only (the primal-dual point can be too close to the bounds for a stage that
+    moves far), then halved in ``log rho``, at most ``bisect`` times per step.
     """
 
     name: str = "regularised-homotopy"
@@ -112,26 +118,42 @@ class RegularisedHomotopy:
     rho_start: tuple[float, ...] = RHO_START
     bisect: int = BISECT
 
-    def _first_stage(self, session: Session) -> tuple[Attempt, float] | None:
-        for rho in self.rho_start:
-            a = session.run(session.N, session.g_N, rho, self.name)
-            if a.ipopt_ok and a.feasible:
-                return a, rho
-        return None
-
     def __call__(self, session: Session) -> Attempt | None:
-        first = self._first_stage(session)
-        if first is None:
+        return self._from(session, self.rho_start)
+
+    def _from(self, session: Session, weights: tuple[float, ...]) -> Attempt | None:
+        """The homotopy from the first of ``weights`` whose cold stage IPOPT solves.
+
+        While that stage runs, the homotopy from the remaining weights runs beside it on the
+        session's executor, so a weight that fails (mostly at the iteration cap) costs no
+        more than its own stage; the result is the one of trying them in turn.
+        """
+        if not weights:
             return None
-        prev, rho = first
+        first = partial(session.run, session.N, session.g_N, weights[0], self.name)
+        if len(weights) == 1:
+            a = first()
+            return self._continue(session, a, weights[0]) if _solved(a) else None
+        if session.executor.processes > 1:
+            # Built before the fork, so that the child inherits the solvers of both starts.
+            session.build(session.N, session.ipopt)
+            session.build(session.N, session.ipopt_warm)
+        rest = partial(session.apart, partial(self._from, session, weights[1:]))
+        out = session.executor.first_accepted(first, _solved, rest)
+        if isinstance(out, Attempt):
+            return self._continue(session, out, weights[0])
+        return session.adopt(out)
+
+    def _continue(self, session: Session, prev: Attempt, rho: float) -> Attempt | None:
+        """The continuation from the solved stage ``prev`` of weight ``rho``."""
         todo = [r for r in self.rhos if r < rho]
         halvings = 0
         while todo:
             target = todo[0]
             a = session.run(session.N, session.g_N, target, self.name, prev=prev)
-            if not (a.ipopt_ok and a.feasible):
+            if not _solved(a):
                 a = session.run(session.N, prev.as_guess(), target, self.name)
-            if a.ipopt_ok and a.feasible:
+            if _solved(a):
                 prev, rho = a, target
                 todo.pop(0)
                 halvings = 0
