@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
@@ -35,6 +35,7 @@ __all__ = [
     "CaseComparison",
     "Comparison",
     "compare_case",
+    "compare_cases",
     "gap_census",
     "pmp_dict",
     "run",
@@ -457,6 +458,23 @@ def compare_case(problem: Problem, *, N: int | None = None, seed: int = 0) -> Ca
         surface, the direct and optimal problems, which are well posed without it, are still
         attempted: the direct one from a constant start (see :data:`CONSTANT_START_TF_MAX`).
     """
+    return _last_stages(_first_stages(problem, N), seed)
+
+
+@dataclass
+class _FirstStages:
+    """What the optimal chain of a case starts from: the feedback law, its PMP check and the
+    direct solution, with their times and failures."""
+
+    problem: Problem
+    N: int
+    stages: _Stages
+    feedback: Any
+    feedback_pmp: Any
+    direct: Any
+
+
+def _first_stages(problem: Problem, N: int | None) -> _FirstStages:
     if N is None:
         N = int(problem.section("direct").get("N", 100))
     stages = _Stages()
@@ -477,6 +495,15 @@ def compare_case(problem: Problem, *, N: int | None = None, seed: int = 0) -> Ca
             ("direct", solve_direct),
             ("feedback_pmp", partial(verify, problem, feedback)),
         )
+    return _FirstStages(problem, N, stages, feedback, feedback_pmp, direct)
+
+
+def _last_stages(first: _FirstStages, seed: int) -> CaseComparison:
+    """The optimal chain from the first stages, the direct retry, and the comparison."""
+    problem, N, stages, feedback, direct = (
+        first.problem, first.N, first.stages, first.feedback, first.direct
+    )  # fmt: skip
+    fb_ok = feedback is not None and feedback.success
     optimal = stages.run(
         "optimal",
         lambda: refine(problem, direct, feedback=feedback if fb_ok else None, seed=seed),
@@ -492,13 +519,40 @@ def compare_case(problem: Problem, *, N: int | None = None, seed: int = 0) -> Ca
     return CaseComparison(
         problem=problem,
         feedback=feedback,
-        feedback_pmp=feedback_pmp,
+        feedback_pmp=first.feedback_pmp,
         direct=direct,
         optimal=optimal,
         stage_times=stages.times,
         status="ok" if not problems else "partial",
         message="; ".join(problems + notes),
     )
+
+
+def compare_cases(
+    problems: Sequence[Problem], *, N: int | None = None, seed: int = 0
+) -> Iterator[CaseComparison]:
+    """:func:`compare_case` on every problem, in order, each comparison yielded as it ends.
+
+    While the optimal chain of one problem runs, the stages of the next one that come before
+    its own optimal chain (the feedback law, its PMP check, the direct solve) run in a forked
+    child at the lowest priority (where :func:`~acrobot_ocp.parallel.default_processes`
+    allows more than one): on the time a core of the optimal chain leaves idle. The
+    comparisons are those of :func:`compare_case` one after the other. An interrupt stops
+    the child.
+    """
+    problems = list(problems)
+    if not problems:
+        return
+    executor = executor_for(default_processes())
+    first = _first_stages(problems[0], N)
+    for upcoming in [*problems[1:], None]:
+        if upcoming is None:
+            yield _last_stages(first, seed)
+            return
+        case, first = executor.side_by_side(
+            partial(_last_stages, first, seed), partial(_first_stages, upcoming, N), idle_only=True
+        )
+        yield case
 
 
 def run(
@@ -508,15 +562,14 @@ def run(
     seed: int = 0,
     on_case: Callable[[CaseComparison], None] | None = None,
 ) -> Comparison:
-    """:func:`compare_case` on every problem; ``on_case`` is called as each one finishes.
+    """:func:`compare_cases` on every problem; ``on_case`` is called as each one finishes.
 
     An interrupt recorded by :func:`acrobot_ocp.interrupts.catch_interrupts` stops the run
     between two cases, even if a solver swallowed it.
     """
     cases = []
-    for problem in problems:
-        check_interrupted()
-        case = compare_case(problem, N=N, seed=seed)
+    check_interrupted()
+    for case in compare_cases(list(problems), N=N, seed=seed):
         check_interrupted()
         if on_case is not None:
             on_case(case)

@@ -20,6 +20,7 @@ safe here, a worker's signal set-up, stopping a pool's workers at once.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import multiprocessing
 import os
@@ -118,8 +119,11 @@ def become_worker(parent: int) -> None:
         os._exit(0)
 
 
-def _send_result(there: Callable[[], Any], conn: Any, parent: int) -> None:
+def _send_result(there: Callable[[], Any], conn: Any, parent: int, idle_only: bool) -> None:
     become_worker(parent)
+    if idle_only:
+        with contextlib.suppress(OSError):
+            os.nice(19)  # the lowest priority: it runs on the time the parent leaves idle
     try:
         conn.send(there())
     except Exception:  # the parent computes it again and sees the error there
@@ -129,17 +133,20 @@ def _send_result(there: Callable[[], Any], conn: Any, parent: int) -> None:
 
 
 @contextmanager
-def _forked(there: Callable[[], Any]) -> Iterator[Connection | None]:
-    """A child forked now, running ``there`` and sending its result: the end of the pipe it
-    sends on, or ``None`` when no pipe or no child can be made. The child is killed when the
-    block ends (it has sent its result by then, or it is no longer wanted)."""
+def _forked(there: Callable[[], Any], idle_only: bool = False) -> Iterator[Connection | None]:
+    """A child forked now, running ``there`` (at the lowest priority if ``idle_only``) and
+    sending its result: the end of the pipe it sends on, or ``None`` when no pipe or no child
+    can be made. The child is killed when the block ends (it has sent its result by then, or
+    it is no longer wanted)."""
     ctx = multiprocessing.get_context("fork")
     try:
         receive, send = ctx.Pipe(duplex=False)
     except OSError:  # no pipe (out of file descriptors): no child either
         yield None
         return
-    child = ctx.Process(target=_send_result, args=(there, send, os.getpid()), daemon=True)
+    child = ctx.Process(
+        target=_send_result, args=(there, send, os.getpid(), idle_only), daemon=True
+    )
     try:
         child.start()
     except OSError:
@@ -167,17 +174,21 @@ def _received(receive: Connection | None, there: Callable[[], U]) -> U:
     return there()
 
 
-def side_by_side(here: Callable[[], T], there: Callable[[], U], *, fork: bool) -> tuple[T, U]:
+def side_by_side(
+    here: Callable[[], T], there: Callable[[], U], *, fork: bool, idle_only: bool = False
+) -> tuple[T, U]:
     """``(here(), there())``, with ``there`` in a forked child while ``here`` runs in this process.
 
     The child is forked at the call, so it inherits every model, compiled function and cache
     built so far, and ``there`` may be any closure; only its result is pickled back. Without
     ``fork``, or should the fork fail or the child die or raise, ``there`` runs here after
-    ``here`` -- the results are the same either way. An interrupt kills the child.
+    ``here`` -- the results are the same either way. An interrupt kills the child. With
+    ``idle_only`` the child runs at the lowest priority (``nice 19``): on the CPU time that
+    ``here``, and the processes it forks, leave idle.
     """
     if not fork:
         return here(), there()
-    with _forked(there) as receive:
+    with _forked(there, idle_only) as receive:
         first = here()
         return first, _received(receive, there)
 
@@ -307,7 +318,9 @@ class Executor(Protocol):
 
     def pool(self, task: Callable[[J], R], width: int) -> AbstractContextManager[TaskMap[J, R]]: ...
 
-    def side_by_side(self, here: Callable[[], T], there: Callable[[], U]) -> tuple[T, U]: ...
+    def side_by_side(
+        self, here: Callable[[], T], there: Callable[[], U], *, idle_only: bool = False
+    ) -> tuple[T, U]: ...
 
     def first_accepted(
         self, first: Callable[[], T], accept: Callable[[T], bool], fallback: Callable[[], U]
@@ -324,7 +337,9 @@ class Serial:
         """A map of ``task`` over batches of jobs (``width`` is ignored)."""
         yield _InProcess(task)
 
-    def side_by_side(self, here: Callable[[], T], there: Callable[[], U]) -> tuple[T, U]:
+    def side_by_side(
+        self, here: Callable[[], T], there: Callable[[], U], *, idle_only: bool = False
+    ) -> tuple[T, U]:
         """``(here(), there())``."""
         return here(), there()
 
@@ -362,9 +377,11 @@ class ForkedProcesses(Serial):
         finally:
             forked.close()
 
-    def side_by_side(self, here: Callable[[], T], there: Callable[[], U]) -> tuple[T, U]:
+    def side_by_side(
+        self, here: Callable[[], T], there: Callable[[], U], *, idle_only: bool = False
+    ) -> tuple[T, U]:
         """``(here(), there())`` with ``there`` in a child forked now (:func:`side_by_side`)."""
-        return side_by_side(here, there, fork=self.processes > 1)
+        return side_by_side(here, there, fork=self.processes > 1, idle_only=idle_only)
 
     def first_accepted(
         self, first: Callable[[], T], accept: Callable[[T], bool], fallback: Callable[[], U]

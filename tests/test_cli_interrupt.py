@@ -109,12 +109,14 @@ def test_solve_stops_inside_ipopt(tmp_path, delay):
 
 @pytest.mark.parametrize(
     ("after", "delay"),
-    [("first", 0.3), ("first", 2.0), ("second", 1.0), ("second", 2.5)],
+    [("first", 0.3), ("first", 2.0), ("second", 0.2), ("second", 0.8)],
     ids=["case1-direct", "case1-later", "case2-start", "case2-later"],
 )
 def test_compare_keeps_the_finished_cases(tmp_path, after, delay):
     """``compare`` on (case 3, case 1): interrupted inside the first case's IPOPT solves,
-    nothing is finished; interrupted inside the second, the first is in the JSON."""
+    nothing is finished; interrupted inside the second, the first is in the JSON. (The
+    second case's first stages run while the first case's optimal chain does: after its
+    progress line only its own optimal chain is left, about 2 s.)"""
     out = tmp_path / "compare.json"
     run = _Run(["compare", "table1_case3.toml", "table1_case1.toml", "--json", str(out)], tmp_path)
     if after == "first":

@@ -12,7 +12,7 @@ import pytest
 from matplotlib.figure import Figure
 
 from acrobot_ocp import io
-from acrobot_ocp.compare import SUMMARY_COLUMNS, Comparison, compare_case
+from acrobot_ocp.compare import SUMMARY_COLUMNS, Comparison, compare_case, compare_cases
 from acrobot_ocp.problem import load_problem
 
 
@@ -198,6 +198,25 @@ def test_the_feedback_check_pickles_back_unchanged():
     assert there.problem.model is problem.model
     assert there.max_residual == here.max_residual and there.satisfied == here.satisfied
     np.testing.assert_array_equal(there.lam_tf, here.lam_tf)
+
+
+@pytest.mark.heavy
+def test_the_pipelined_cases_are_the_cases_one_after_the_other(table1_chain):
+    """compare_cases runs a case's first stages in a forked child during the previous case's
+    optimal chain: every number is that of compare_case on each problem in turn."""
+    problems = [table1_chain.problem(name) for name in table1_chain.NAMES]
+    cases = list(compare_cases(problems))
+    assert [c.problem.name for c in cases] == list(table1_chain.NAMES)
+    for case in cases:
+        alone = table1_chain.comparison(case.problem.name)
+        assert (case.status, case.message) == (alone.status, alone.message)
+        assert case.feedback.tf == alone.feedback.tf
+        assert case.feedback_pmp.max_residual == alone.feedback_pmp.max_residual
+        assert case.direct.tf == alone.direct.tf
+        np.testing.assert_array_equal(case.direct.u, alone.direct.u)
+        assert case.optimal.tf == alone.optimal.tf and case.optimal.status == "optimal"
+        np.testing.assert_array_equal(case.optimal.switch_times, alone.optimal.switch_times)
+        assert list(case.stage_times) == list(alone.stage_times)
 
 
 #: A case the energy law cannot finish: at the hanging rest with no kick (delta = 0) it stays

@@ -315,3 +315,22 @@ def test_strategy_registry_names_the_default_chain():
 
     assert set(DEFAULT_CHAIN) == set(STRATEGIES)
     assert all(STRATEGIES[name].name == name for name in STRATEGIES)
+
+
+@pytest.mark.parametrize("max_iter", [40, 200])
+def test_the_homotopy_beside_its_first_stage_is_the_homotopy_in_turn(table1, max_iter) -> None:
+    """The later first-stage weights solved in a forked child while a weight's stage runs
+    give the attempts, and the solution, of trying the weights one after the other (a low
+    iteration cap makes the first weights fail, so the child's branch is the one used)."""
+    problem, traj, _ = table1[0]
+    serial, forked = (
+        solve_min_time(problem, traj, N=100, max_iter=max_iter, processes=n) for n in (1, 2)
+    )
+    untimed = [
+        [{k: v for k, v in a.items() if k != "time"} for a in r.stats["attempts"]]
+        for r in (serial, forked)
+    ]
+    assert untimed[0] == untimed[1] and len(untimed[0]) >= 2
+    assert serial.success == forked.success and serial.tf == forked.tf
+    np.testing.assert_array_equal(serial.u, forked.u)
+    assert serial.message == forked.message

@@ -8,7 +8,14 @@ import os
 import pytest
 
 import acrobot_ocp.parallel as parallel
-from acrobot_ocp.parallel import ForkedProcesses, Serial, executor_for, fork_is_safe, side_by_side
+from acrobot_ocp.parallel import (
+    ForkedProcesses,
+    Serial,
+    executor_for,
+    first_accepted,
+    fork_is_safe,
+    side_by_side,
+)
 
 
 def _pid() -> int:
@@ -83,6 +90,54 @@ def test_an_interrupt_here_kills_the_child(tmp_path):
         side_by_side(interrupted, sleeps, fork=True)
     with pytest.raises(ProcessLookupError):  # killed and reaped, not left to sleep
         os.kill(int(pid_file.read_text()), 0)
+
+
+def test_an_idle_only_child_runs_at_the_lowest_priority():
+    mine = os.nice(0)
+    here, there = side_by_side(lambda: os.nice(0), lambda: os.nice(0), fork=True, idle_only=True)
+    assert (here, there) == (mine, 19)
+    assert side_by_side(lambda: 1, lambda: os.nice(0), fork=True)[1] == mine
+
+
+@pytest.mark.parametrize("fork", [True, False])
+def test_a_refused_first_result_gives_the_fallback(fork):
+    result = first_accepted(lambda: -1, lambda x: x > 0, _pid, fork=fork)
+    assert (result != os.getpid()) == fork  # the fallback ran in the child when forked
+    assert first_accepted(lambda: 5, lambda x: x > 0, _pid, fork=fork) == 5
+
+
+def test_an_accepted_first_result_does_not_wait_for_the_fallback(tmp_path):
+    import time
+
+    pid_file = tmp_path / "child.pid"
+
+    def slow_fallback() -> str:
+        pid_file.write_text(str(os.getpid()))
+        time.sleep(60)
+        return "fallback"
+
+    def first() -> str:
+        while not pid_file.exists() or not pid_file.read_text():
+            time.sleep(0.01)
+        return "first"
+
+    start = time.perf_counter()
+    assert first_accepted(first, lambda x: x == "first", slow_fallback, fork=True) == "first"
+    assert time.perf_counter() - start < 30.0
+    with pytest.raises(ProcessLookupError):  # the fallback's child is killed and reaped
+        os.kill(int(pid_file.read_text()), 0)
+
+
+def test_a_fallback_whose_child_dies_is_computed_here():
+    parent = os.getpid()
+
+    def dies_in_the_child() -> int:
+        if os.getpid() != parent:
+            os._exit(3)
+        return 42
+
+    assert first_accepted(lambda: 0, lambda x: x > 0, dies_in_the_child, fork=True) == 42
+    assert Serial().first_accepted(lambda: 0, lambda x: x > 0, lambda: 7) == 7
 
 
 def _square_and_pid(x: int) -> tuple[int, int]:

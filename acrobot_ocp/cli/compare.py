@@ -58,7 +58,7 @@ def run_compare(args: argparse.Namespace, session: Session) -> int:
         # time-optimal swing-ups to the catch set and to the upright point).
         session.settings = {"optimal": {"seed": args.seed}, "target": args.target}
         return run_balance(problems, session, seed=args.seed)
-    from ..compare import Comparison, compare_case  # the solvers, once the input is good
+    from ..compare import Comparison, compare_cases  # the solvers, once the input is good
 
     # The values used: one N for every case, or the N of each case (from its file).
     used_n = set(intervals.values())
@@ -69,9 +69,9 @@ def run_compare(args: argparse.Namespace, session: Session) -> int:
     if args.out:
         use_agg()
     cases = []
-    for i, problem in enumerate(problems, start=1):
-        say(f"[{i}/{len(problems)}] {problem.name} ...")
-        case = compare_case(problem, seed=args.seed)
+    progress = [f"[{i}/{len(problems)}] {p.name} ..." for i, p in enumerate(problems, start=1)]
+    say(progress[0])
+    for i, case in enumerate(compare_cases(problems, seed=args.seed), start=1):
         check_interrupted()  # a case of interrupted solves is not finished: never recorded
         cases.append(case)
         session.add(case.to_dict())  # written after every case: an interrupt keeps them
@@ -79,6 +79,8 @@ def run_compare(args: argparse.Namespace, session: Session) -> int:
             for path in Comparison((case,)).save_figures(args.out, args.format):
                 say(f"figure: {path}")
         check_interrupted()
+        if i < len(progress):
+            say(progress[i])
     comparison = Comparison(tuple(cases))
     session.top["success"] = comparison.success
     session.write()
