@@ -35,6 +35,7 @@ from typing import Any, Generic, Protocol, TypeVar, cast
 __all__ = [
     "Executor",
     "ForkedProcesses",
+    "OnDrain",
     "Serial",
     "TaskMap",
     "become_worker",
@@ -216,13 +217,24 @@ def first_accepted(
         return out if accept(out) else _received(receive, fallback)
 
 
+#: Called by a map, in this process, once its last jobs are all running (see :class:`TaskMap`).
+OnDrain = Callable[[dict[int, Any]], None]
+
+
 class TaskMap(Protocol[J_contra, R]):
-    """``jobs -> [task(job) for job in jobs]``; ``lost`` says why workers were given up."""
+    """``jobs -> [task(job) for job in jobs]``; ``lost`` says why workers were given up.
+
+    ``on_drain(done)`` is called at most once per call, in this process, when every job has
+    been handed to a worker and some are still running: ``done`` maps the indices of the
+    jobs finished by then to their results. This process would only wait; the call may use
+    that time (the results of the jobs still running are kept until it returns). A map
+    without workers never calls it.
+    """
 
     @property
     def lost(self) -> str | None: ...
 
-    def __call__(self, jobs: Sequence[J_contra]) -> list[R]: ...
+    def __call__(self, jobs: Sequence[J_contra], on_drain: OnDrain | None = None) -> list[R]: ...
 
 
 class _InProcess(Generic[J, R]):
@@ -232,7 +244,7 @@ class _InProcess(Generic[J, R]):
         self.task = task
         self.lost: str | None = None
 
-    def __call__(self, jobs: Sequence[J]) -> list[R]:
+    def __call__(self, jobs: Sequence[J], on_drain: OnDrain | None = None) -> list[R]:
         return [self.task(job) for job in jobs]
 
 
@@ -271,16 +283,16 @@ class _ForkedMap(_InProcess[J, R]):
         except OSError as exc:
             self._give_up(exc)
 
-    def __call__(self, jobs: Sequence[J]) -> list[R]:
+    def __call__(self, jobs: Sequence[J], on_drain: OnDrain | None = None) -> list[R]:
         # A single job runs here: a round trip to a worker would only add latency.
         if self._workers and len(jobs) > 1:
             try:
-                return self._in_workers(jobs)
+                return self._in_workers(jobs, on_drain)
             except (EOFError, OSError) as exc:  # a worker died: no result came
                 self._give_up(exc)
         return super().__call__(jobs)
 
-    def _in_workers(self, jobs: Sequence[J]) -> list[R]:
+    def _in_workers(self, jobs: Sequence[J], on_drain: OnDrain | None) -> list[R]:
         results: dict[int, R] = {}
         pending = deque(enumerate(jobs))
         idle = [conn for _, conn in self._workers]
@@ -290,6 +302,12 @@ class _ForkedMap(_InProcess[J, R]):
                 conn = idle.pop()
                 conn.send(pending.popleft())
                 busy.add(conn)
+            if on_drain is not None and not pending and busy:
+                drain, on_drain = on_drain, None
+                try:
+                    drain(dict(results))
+                except (EOFError, OSError) as exc:  # the caller's own error, not a lost worker
+                    raise RuntimeError(f"on_drain failed: {exc}") from exc
             for ready in wait(list(busy)):
                 conn = cast(Connection, ready)
                 index, ok, value = conn.recv()

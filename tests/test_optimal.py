@@ -27,7 +27,7 @@ from acrobot_ocp.optimal import (
     shoot_indirect,
     solve_switching_times,
 )
-from acrobot_ocp.optimal.chain import read_settings
+from acrobot_ocp.optimal.chain import _Polished, read_settings
 from acrobot_ocp.optimal.search import SearchSettings, explore, neighbours
 from acrobot_ocp.optimal.starts import collect_starts
 from acrobot_ocp.optimal.timing import Stopwatch
@@ -147,9 +147,9 @@ class _CountingForks(ForkedProcesses):
                 def lost(self):
                     return run.lost
 
-                def __call__(self, jobs):
+                def __call__(self, jobs, on_drain=None):
                     outer.batches.append(len(jobs))
-                    return run(jobs)
+                    return run(jobs, on_drain)
 
             yield Counted()
 
@@ -196,9 +196,9 @@ def test_forked_checks_give_the_serial_result(monkeypatch):
     forks = []
     original = ForkedProcesses.side_by_side
 
-    def spy(self, here, there):
+    def spy(self, here, there, **kwargs):
         forks.append(self.processes)
-        return original(self, here, there)
+        return original(self, here, there, **kwargs)
 
     monkeypatch.setattr(ForkedProcesses, "side_by_side", spy)
     forked = refine(problem, processes=2)
@@ -210,6 +210,52 @@ def test_forked_checks_give_the_serial_result(monkeypatch):
     assert forked.tf_doubling_change == serial.tf_doubling_change < 1e-10
     assert forked.pmp.max_residual == serial.pmp.max_residual <= 1e-8
     assert set(forked.stage_times) == set(serial.stage_times)
+
+
+def test_the_early_polish_is_kept_only_for_the_final_best():
+    """The polish made while the search's last starts run is the answer's polish only when
+    the search ends with the same best entry; its stage times then replace that wait."""
+    from acrobot_ocp.optimal.chain import _EarlyPolish
+    from acrobot_ocp.optimal.search import Archive
+
+    def entry(tf: float) -> dict:
+        return {"tf": tf, "signature": "+-", "arc_controls": [1.0, -1.0],
+                "switch_times": [tf / 2], "durations": [tf / 2, tf / 2], "nu": [0.5],
+                "sources": ["a"]}  # fmt: skip
+
+    def polish(archive, clock, notes):
+        clock.add("switching_time", 0.25)
+        notes.append("polished")
+        return _Polished(best=archive.best())
+
+    provisional = Archive(optima={("+-", 2000000): entry(2.0)})
+    early = _EarlyPolish(polish)
+    early(provisional)
+    same = Archive(optima={("+-", 2000000): entry(2.0), ("+-+", 2100000): entry(2.1)})
+    better = Archive(optima={("+-", 2000000): entry(2.0), ("+-", 1900000): entry(1.9)})
+    clock, notes = Stopwatch(), []
+    clock.add("search", 1.0)
+    assert early.take(better, clock, notes) is None and notes == []
+    kept = early.take(same, clock, notes)
+    assert kept is not None and kept.best is same.best() and notes == ["polished"]
+    assert clock.times["switching_time"] == 0.25
+    assert clock.times["search"] == pytest.approx(1.0 - early.seconds)
+
+
+@pytest.mark.parametrize("name", ["table1_case2.toml"])
+def test_the_early_polish_gives_the_serial_result(name):
+    """Table I case 2: one start runs long after the others, which is when the early polish
+    runs; whether it is kept or not, every number is the serial chain's."""
+    problem = load_problem(name)
+    serial, forked = (refine(problem, processes=n) for n in (1, 2))
+    assert forked.status == serial.status == "optimal"
+    assert forked.tf == serial.tf and np.array_equal(forked.switch_times, serial.switch_times)
+    np.testing.assert_array_equal(forked.lam0, serial.lam0)
+    assert forked.local_optima == serial.local_optima
+    assert forked.second_order == serial.second_order
+    assert forked.pmp.max_residual == serial.pmp.max_residual
+    assert forked.message == serial.message
+    assert list(forked.stage_times) == list(serial.stage_times)
 
 
 def test_a_dead_search_worker_costs_time_not_the_result():

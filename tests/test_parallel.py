@@ -220,3 +220,24 @@ def test_a_fork_beside_another_thread_is_unsafe():
     finally:
         stop.set()
         other.join()
+
+
+def _sleep_then_square(x: float) -> float:
+    import time
+
+    time.sleep(x)
+    return x * x
+
+
+def test_a_map_calls_on_drain_once_its_last_jobs_run():
+    """With the last job handed out and a worker still busy, the map calls on_drain once,
+    with the results already in (the slow job is not among them)."""
+    calls = []
+    jobs = [0.0, 0.0, 0.0, 0.5]
+    with ForkedProcesses(2).pool(_sleep_then_square, 2) as run:
+        out = run(jobs, on_drain=lambda done: calls.append(dict(done)))
+    assert out == [x * x for x in jobs]
+    assert len(calls) == 1 and 3 not in calls[0] and set(calls[0]) <= {0, 1, 2}
+    assert all(calls[0][i] == jobs[i] ** 2 for i in calls[0])
+    with Serial().pool(_sleep_then_square, 2) as run:  # no worker: nothing to wait for
+        assert run(jobs, on_drain=calls.append) == out and len(calls) == 1

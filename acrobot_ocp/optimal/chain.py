@@ -13,9 +13,11 @@
 
 from __future__ import annotations
 
+import copy
 import math
 import multiprocessing
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from functools import partial
 from typing import Any
@@ -174,12 +176,17 @@ def refine(
     clock = Stopwatch()
     starts = collect_starts(problem, direct, feedback, settings, executor_for(workers), clock)
     search = _search_settings(settings, starts)
-    with clock("search"):
-        archive, notes = explore(problem, starts.starts, search, executor_for(workers))
-    notes = starts.notes + notes
     # Where the search forks, so do the checks (the same computations, so the same results).
     checks = executor_for(min(workers, search.width(len(starts.starts))))
-    polished = _polish_best(problem, direct, archive, starts, settings, checks, clock, notes)
+
+    def polish(archive: Archive, clock: Stopwatch, notes: list[str]) -> _Polished:
+        return _polish_best(problem, direct, archive, starts, settings, checks, clock, notes)
+
+    early = _EarlyPolish(polish)
+    with clock("search"):
+        archive, notes = explore(problem, starts.starts, search, executor_for(workers), early)
+    notes = starts.notes + notes
+    polished = early.take(archive, clock, notes) or polish(archive, clock, notes)
     local = archive.local_optima(polished.best)
     answer = _answer(problem, polished, starts, notes, direct)
     pmp, tf_doubling = _final_checks(problem, answer, polished, local, settings, checks, clock)
@@ -216,6 +223,65 @@ class _Polished:
         default_factory=lambda: {"verdict": "not_run", "min_eigenvalue": math.nan}
     )
     best: dict[str, Any] | None = None  # the archive's entry polished last
+
+
+@dataclass
+class _EarlyPolish:
+    """The best optimum polished while the search's last starts still run (the ``on_last``
+    of :func:`~acrobot_ocp.optimal.search.explore`), kept when the search ends with that
+    same best: the polish depends on the best entry and its nodes only. Else (a start still
+    running found a better optimum, or the polish repaired the structure) it is dropped and
+    the final best polished after the search, as without it."""
+
+    polish: Callable[[Archive, Stopwatch, list[str]], _Polished]
+    entry: dict[str, Any] | None = None
+    nodes: Any = None
+    polished: _Polished | None = None
+    clock: Stopwatch = field(default_factory=Stopwatch)
+    notes: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+
+    def __call__(self, provisional: Archive) -> None:
+        start = time.perf_counter()
+        best = provisional.best()
+        if best is None:
+            return
+        self.entry, self.nodes = copy.deepcopy(best), provisional.nodes_of(best)
+        tried = len(provisional.tried)
+        try:
+            polished = self.polish(provisional, self.clock, self.notes)
+        except Exception:  # polished again after the search, and raised there if it must
+            polished = None
+        repaired = len(provisional.tried) != tried  # the archive changed under the polish
+        self.polished = None if repaired else polished
+        self.seconds = time.perf_counter() - start
+
+    def take(self, archive: Archive, clock: Stopwatch, notes: list[str]) -> _Polished | None:
+        """The early polish if it polished ``archive``'s best (its times and notes then
+        recorded as the polish's own), else ``None``."""
+        best = archive.best()
+        if self.polished is None or best is None or self.entry is None:
+            return None
+        same = all(best[k] == self.entry[k] for k in _ENTRY_DATA)
+        nodes, known = archive.nodes_of(best), self.nodes
+        if not (same and _same_nodes(nodes, known)):
+            return None
+        clock.add("search", -self.seconds)  # it ran inside the search's wait
+        for stage, seconds in self.clock.times.items():
+            clock.add(stage, seconds)
+        notes.extend(self.notes)
+        self.polished.best = best  # the archive's own entry (flagged in the local optima)
+        return self.polished
+
+
+#: What the polish reads of an archive entry.
+_ENTRY_DATA = ("tf", "signature", "arc_controls", "switch_times", "durations", "nu")
+
+
+def _same_nodes(a: Any, b: Any) -> bool:
+    if a is None or b is None:
+        return a is b
+    return all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
 
 
 def _polish_best(

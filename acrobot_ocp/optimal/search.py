@@ -12,6 +12,7 @@ they are recorded in the batch's order, so the archive is the same however they 
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -20,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from ..interrupts import check_interrupted
-from ..parallel import Executor
+from ..parallel import Executor, TaskMap
 from ..problem import Problem
 from .flow import H_COARSE, H_FINE
 from .result import OptimalTrajectory, SwitchingTimeSolution, signature
@@ -144,11 +145,28 @@ class Archive:
     def solve(
         self,
         candidates: Sequence[Start],
-        run: Callable[[list[tuple[Any, ...]]], list[SwitchingTimeSolution]],
+        run: TaskMap[tuple[Any, ...], SwitchingTimeSolution],
+        on_last: Callable[[Archive], None] | None = None,
     ) -> None:
-        """Solve the untried ones of ``candidates`` with ``run`` and record their optima."""
+        """Solve the untried ones of ``candidates`` with ``run`` and record their optima.
+
+        ``on_last(provisional)`` is called once the last of them are all running in forked
+        workers (see :class:`~acrobot_ocp.parallel.TaskMap`): ``provisional`` is a copy of
+        this archive with the solutions finished by then recorded, in order, as if the others
+        had failed.
+        """
         jobs = self.untried(candidates)
-        solutions = run([(j[1], j[2], _anchors(j)) for j in jobs])
+
+        def drained(done: dict[int, SwitchingTimeSolution]) -> None:
+            assert on_last is not None
+            provisional = copy.deepcopy(self)
+            order = sorted(done)
+            provisional.record([jobs[i][0] for i in order], [done[i] for i in order])
+            on_last(provisional)
+
+        solutions = run(
+            [(j[1], j[2], _anchors(j)) for j in jobs], on_drain=None if on_last is None else drained
+        )
         check_interrupted()  # forked workers' solves may have swallowed it
         self.record([j[0] for j in jobs], solutions)
 
@@ -181,7 +199,11 @@ class Archive:
 
 
 def explore(
-    problem: Problem, starts: Sequence[Start], settings: SearchSettings, executor: Executor
+    problem: Problem,
+    starts: Sequence[Start],
+    settings: SearchSettings,
+    executor: Executor,
+    on_last: Callable[[Archive], None] | None = None,
 ) -> tuple[Archive, list[str]]:
     """Solve every start, then descend over structures for ``settings.max_rounds`` rounds.
 
@@ -193,6 +215,10 @@ def explore(
     settings : SearchSettings
     executor : Executor
         Runs each batch of starts; forked workers live for the whole search.
+    on_last : callable, optional
+        ``on_last(provisional)`` while the last starts of the search's last round run (see
+        :meth:`Archive.solve`): the time this process would only wait. The last round is
+        the first batch without rounds (``max_rounds = 0``), else round ``max_rounds``.
 
     Returns
     -------
@@ -210,7 +236,7 @@ def explore(
     seeds = list(starts)
     task = StartSolver(problem, settings.h_max, settings.h_search, settings.ms_horizon)
     with executor.pool(task, settings.width(len(starts))) as run:
-        archive.solve(starts, run)
+        archive.solve(starts, run, on_last if settings.max_rounds == 0 else None)
         for _round in range(settings.max_rounds):
             if archive.best() is None:
                 if not seeds:
@@ -225,7 +251,8 @@ def explore(
                 base_u, base_d = base["arc_controls"], base["durations"]
                 name = f"{base['signature']} ({base['tf']:.4f} s)"
                 anchors = archive.nodes_of(base)
-            archive.solve(_moves(name, base_u, base_d, settings, rng, anchors), run)
+            last = on_last if _round == settings.max_rounds - 1 else None
+            archive.solve(_moves(name, base_u, base_d, settings, rng, anchors), run, last)
     notes = []
     if run.lost is not None:
         notes.append(f"search workers lost ({run.lost}); the search went on in this process")
