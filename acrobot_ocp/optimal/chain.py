@@ -179,8 +179,8 @@ def refine(
     # Where the search forks, so do the checks (the same computations, so the same results).
     checks = executor_for(min(workers, search.width(len(starts.starts))))
 
-    def polish(archive: Archive, clock: Stopwatch, notes: list[str]) -> _Polished:
-        return _polish_best(problem, direct, archive, starts, settings, checks, clock, notes)
+    def polish(archive: Archive, timer: Stopwatch, log: list[str]) -> _Polished:
+        return _polish_best(problem, direct, archive, starts, settings, checks, timer, log)
 
     early = _EarlyPolish(polish)
     with clock("search"):
