@@ -458,7 +458,7 @@ def compare_case(problem: Problem, *, N: int | None = None, seed: int = 0) -> Ca
         surface, the direct and optimal problems, which are well posed without it, are still
         attempted: the direct one from a constant start (see :data:`CONSTANT_START_TF_MAX`).
     """
-    return _last_stages(_first_stages(problem, N), seed)
+    return _last_stages(_first_stages(problem, N), problem, seed)
 
 
 @dataclass
@@ -466,7 +466,6 @@ class _FirstStages:
     """What the optimal chain of a case starts from: the feedback law, its PMP check and the
     direct solution, with their times and failures."""
 
-    problem: Problem
     N: int
     stages: _Stages
     feedback: Any
@@ -475,6 +474,7 @@ class _FirstStages:
 
 
 def _first_stages(problem: Problem, N: int | None) -> _FirstStages:
+    """The feedback law, then its PMP check beside the direct solve (see :func:`compare_case`)."""
     if N is None:
         N = int(problem.section("direct").get("N", 100))
     stages = _Stages()
@@ -495,14 +495,13 @@ def _first_stages(problem: Problem, N: int | None) -> _FirstStages:
             ("direct", solve_direct),
             ("feedback_pmp", partial(verify, problem, feedback)),
         )
-    return _FirstStages(problem, N, stages, feedback, feedback_pmp, direct)
+    return _FirstStages(N, stages, feedback, feedback_pmp, direct)
 
 
-def _last_stages(first: _FirstStages, seed: int) -> CaseComparison:
-    """The optimal chain from the first stages, the direct retry, and the comparison."""
-    problem, N, stages, feedback, direct = (
-        first.problem, first.N, first.stages, first.feedback, first.direct
-    )  # fmt: skip
+def _last_stages(first: _FirstStages, problem: Problem, seed: int) -> CaseComparison:
+    """The optimal chain from the first stages of ``problem``, the direct retry, and the
+    comparison (of this very ``problem``: the first stages may come pickled from a child)."""
+    N, stages, feedback, direct = first.N, first.stages, first.feedback, first.direct
     fb_ok = feedback is not None and feedback.success
     optimal = stages.run(
         "optimal",
@@ -533,26 +532,39 @@ def compare_cases(
 ) -> Iterator[CaseComparison]:
     """:func:`compare_case` on every problem, in order, each comparison yielded as it ends.
 
-    While the optimal chain of one problem runs, the stages of the next one that come before
-    its own optimal chain (the feedback law, its PMP check, the direct solve) run in a forked
-    child at the lowest priority (where :func:`~acrobot_ocp.parallel.default_processes`
-    allows more than one): on the time a core of the optimal chain leaves idle. The
-    comparisons are those of :func:`compare_case` one after the other. An interrupt stops
-    the child.
+    Parameters
+    ----------
+    problems : sequence of Problem
+    N, seed
+        As for :func:`compare_case`.
+
+    Yields
+    ------
+    CaseComparison
+        The comparisons of :func:`compare_case` on each problem in turn, the same numbers.
+
+    Notes
+    -----
+    While the optimal chain of one problem runs, and while the caller handles its
+    comparison, the stages of the next problem that come before its own optimal chain (the
+    feedback law, its PMP check, the direct solve) run in a forked child at the lowest
+    priority (where :func:`~acrobot_ocp.parallel.default_processes` allows more than one):
+    on the time a core of the optimal chain leaves idle. Their ``stage_times`` are then the
+    child's wall times, longer than their CPU times. An interrupt, or closing the iterator,
+    stops the child.
     """
     problems = list(problems)
     if not problems:
         return
     executor = executor_for(default_processes())
     first = _first_stages(problems[0], N)
-    for upcoming in [*problems[1:], None]:
+    for problem, upcoming in zip(problems, [*problems[1:], None], strict=True):
         if upcoming is None:
-            yield _last_stages(first, seed)
+            yield _last_stages(first, problem, seed)
             return
-        case, first = executor.side_by_side(
-            partial(_last_stages, first, seed), partial(_first_stages, upcoming, N), idle_only=True
-        )
-        yield case
+        with executor.beside(partial(_first_stages, upcoming, N), idle_only=True) as later:
+            yield _last_stages(first, problem, seed)
+            first = later.result()
 
 
 def run(

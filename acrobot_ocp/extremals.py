@@ -160,6 +160,11 @@ class ExtremalField:
         return plot_extremal_field(self, ax=ax)
 
 
+#: How :func:`costate_directions` makes the directions, part of their cache key: change it
+#: with the formula.
+DIRECTIONS_RECIPE = "scrambled Sobol, norm.ppf of the points clipped to [1e-12, 1 - 1e-12], unit"
+
+
 @model_cache(maxsize=4)
 def costate_directions(nx: int, samples: int, seed: int) -> np.ndarray:
     """The initial costate directions of a field: ``samples`` unit vectors of ``R^nx``.
@@ -182,10 +187,13 @@ def costate_directions(nx: int, samples: int, seed: int) -> np.ndarray:
     -----
     ``lam0 = n / |n|`` with ``n`` the inverse normal CDF of scrambled Sobol points in
     ``[0, 1)^nx`` (uniform on the sphere). They depend on nothing else, so they are kept in
-    the disk cache (:mod:`~acrobot_ocp.disk_cache`): a warm run does not import
-    ``scipy.stats``, which takes longer than the whole field of a short swing-up.
+    the disk cache (:mod:`~acrobot_ocp.disk_cache`), keyed by :data:`DIRECTIONS_RECIPE`, the
+    arguments and the versions: a warm run does not import ``scipy.stats``, slow to import.
     """
-    key = f"{nx}|{samples}|{seed}|scipy {scipy.__version__}|numpy {np.__version__}"
+    key = (
+        f"{DIRECTIONS_RECIPE}|{nx}|{samples}|{seed}"
+        f"|scipy {scipy.__version__}|numpy {np.__version__}"
+    )
     name = f"field_directions_{hashlib.sha256(key.encode()).hexdigest()[:16]}.pickle"
     lam0 = read_entry(name, key)
     if not (isinstance(lam0, np.ndarray) and lam0.shape == (samples, nx)):

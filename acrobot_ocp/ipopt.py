@@ -37,9 +37,7 @@ def _common(tol: float, max_iter: int) -> dict[str, Any]:
     }
 
 
-def ipopt_options(
-    tol: float, max_iter: int, max_wall: float, *, warm: bool = False
-) -> IpoptOptions:
+def ipopt_options(tol: float, max_iter: int, max_cpu: float, *, warm: bool = False) -> IpoptOptions:
     """IPOPT options of the direct transcription: a cold start or a warm primal-dual start.
 
     Parameters
@@ -48,14 +46,15 @@ def ipopt_options(
         ``tol`` and ``constr_viol_tol``.
     max_iter : int
         Iteration cap of one call.
-    max_wall : float
-        Wall-time cap of one call, s.
+    max_cpu : float
+        CPU-time cap of one call, s (not wall time: a call starved of a core, in a
+        low-priority child or on a loaded machine, ends as it would on an idle one).
     warm : bool
         Continue from a converged primal-dual point of a neighbouring problem.
     """
     opts = _common(tol, max_iter)
     opts.update(
-        max_wall_time=max_wall,
+        max_cpu_time=max_cpu,
         # The result must lie inside |u| <= beta and tf <= tf_max, not in IPOPT's
         # relaxed bounds.
         honor_original_bounds="yes",

@@ -11,6 +11,8 @@ whatever it is:
 - ``executor.side_by_side(here, there)``: ``(here(), there())``, ``there`` in a forked child.
 - ``executor.first_accepted(first, accept, fallback)``: ``first()`` if ``accept`` takes it,
   else ``fallback()``, which a forked child has been computing since the call.
+- ``with executor.beside(there) as later: ...; later.result()``: ``there()`` computed in a
+  forked child while the block runs.
 
 A task's result depends only on its job, so both strategies give the same numbers. Should a
 worker die or a fork fail, the work is done in this process (the map's ``lost`` says why).
@@ -35,10 +37,12 @@ from typing import Any, Generic, Protocol, TypeVar, cast
 __all__ = [
     "Executor",
     "ForkedProcesses",
+    "Later",
     "OnDrain",
     "Serial",
     "TaskMap",
     "become_worker",
+    "beside",
     "default_processes",
     "executor_for",
     "first_accepted",
@@ -74,7 +78,8 @@ def fork_is_safe() -> bool:
 
 
 def default_processes() -> int:
-    """Number of processes the optimal chain uses when ``processes`` is not given.
+    """Number of processes used when ``processes`` is not given (the optimal chain, the
+    direct solve, :func:`~acrobot_ocp.compare.compare_cases`).
 
     Returns
     -------
@@ -133,18 +138,15 @@ def _send_result(there: Callable[[], Any], conn: Any, parent: int, idle_only: bo
         conn.close()
 
 
-@contextmanager
-def _forked(there: Callable[[], Any], idle_only: bool = False) -> Iterator[Connection | None]:
+def _start_child(there: Callable[[], Any], idle_only: bool) -> tuple[Any, Connection] | None:
     """A child forked now, running ``there`` (at the lowest priority if ``idle_only``) and
-    sending its result: the end of the pipe it sends on, or ``None`` when no pipe or no child
-    can be made. The child is killed when the block ends (it has sent its result by then, or
-    it is no longer wanted)."""
+    sending its result, and the end of the pipe it sends on; ``None`` when no pipe or no
+    child can be made (out of file descriptors or processes)."""
     ctx = multiprocessing.get_context("fork")
     try:
         receive, send = ctx.Pipe(duplex=False)
-    except OSError:  # no pipe (out of file descriptors): no child either
-        yield None
-        return
+    except OSError:
+        return None
     child = ctx.Process(
         target=_send_result, args=(there, send, os.getpid(), idle_only), daemon=True
     )
@@ -152,27 +154,63 @@ def _forked(there: Callable[[], Any], idle_only: bool = False) -> Iterator[Conne
         child.start()
     except OSError:
         receive.close()
+        return None
+    finally:
         send.close()
-        yield None
+    return child, receive
+
+
+class Later(Generic[U]):
+    """The result of a computation started by :func:`beside`, to be had by :meth:`result`."""
+
+    def __init__(self, there: Callable[[], U], receive: Connection | None) -> None:
+        self._there, self._receive = there, receive
+
+    def result(self) -> U:
+        """The child's result, else ``there()`` computed here: no child was made, or no
+        result came whole (the child died or raised, or mid-send)."""
+        if self._receive is not None:
+            try:
+                return cast(U, self._receive.recv())
+            except Exception:
+                pass
+        return self._there()
+
+
+@contextmanager
+def beside(there: Callable[[], U], *, fork: bool, idle_only: bool = False) -> Iterator[Later[U]]:
+    """``there()`` computed while the block runs: in a child forked on entry (with ``fork``),
+    else here, when its :meth:`Later.result` is asked for.
+
+    Parameters
+    ----------
+    there : callable
+        Any closure: the child inherits every model, compiled function and cache built so
+        far; only its result is pickled back.
+    fork : bool
+        Compute it in a forked child. Should the fork fail or the child die or raise, it is
+        computed here instead: the result is the same either way.
+    idle_only : bool
+        The child runs at the lowest priority (``nice 19``): on the CPU time that this
+        process, and the processes it forks, leave idle.
+
+    Yields
+    ------
+    Later
+        The child is killed when the block ends, for whatever reason (its result was
+        received by then, or it is no longer wanted: an interrupt, an early exit).
+    """
+    started = _start_child(there, idle_only) if fork else None
+    if started is None:
+        yield Later(there, None)
         return
-    send.close()
+    child, receive = started
     try:
-        yield receive
+        yield Later(there, receive)
     finally:
         child.kill()
         child.join()
         receive.close()
-
-
-def _received(receive: Connection | None, there: Callable[[], U]) -> U:
-    """The child's result, else ``there()`` computed here: no child, or no result came whole
-    (the child died or raised, or mid-send)."""
-    if receive is not None:
-        try:
-            return cast(U, receive.recv())
-        except Exception:
-            pass
-    return there()
 
 
 def side_by_side(
@@ -183,15 +221,12 @@ def side_by_side(
     The child is forked at the call, so it inherits every model, compiled function and cache
     built so far, and ``there`` may be any closure; only its result is pickled back. Without
     ``fork``, or should the fork fail or the child die or raise, ``there`` runs here after
-    ``here`` -- the results are the same either way. An interrupt kills the child. With
-    ``idle_only`` the child runs at the lowest priority (``nice 19``): on the CPU time that
-    ``here``, and the processes it forks, leave idle.
+    ``here`` -- the results are the same either way. An interrupt kills the child.
+    ``idle_only``: see :func:`beside`.
     """
-    if not fork:
-        return here(), there()
-    with _forked(there, idle_only) as receive:
+    with beside(there, fork=fork, idle_only=idle_only) as later:
         first = here()
-        return first, _received(receive, there)
+        return first, later.result()
 
 
 def first_accepted(
@@ -203,18 +238,26 @@ def first_accepted(
 ) -> T | U:
     """``first()`` if ``accept`` takes it, else ``fallback()``.
 
-    With ``fork``, ``fallback`` starts in a forked child at the call, beside ``first``: when
-    ``first()`` is refused, the fallback's result is ready or under way instead of only
-    beginning; when it is accepted, the child is killed. ``fallback`` must not depend on
-    ``first``'s outcome, so the result is the same either way; should the fork fail or the
-    child die or raise, ``fallback`` runs here after ``first``. An interrupt kills the child.
+    Parameters
+    ----------
+    first, fallback : callable
+        ``fallback`` must not depend on ``first``'s outcome.
+    accept : callable
+        ``accept(first())`` says whether ``first``'s result is the answer.
+    fork : bool
+        Start ``fallback`` in a forked child at the call, beside ``first``: when ``first()``
+        is refused, the fallback's result is ready or under way instead of only beginning;
+        when it is accepted, the child is killed. Should the fork fail or the child die or
+        raise, ``fallback`` runs here after ``first``: the result is the same either way.
+
+    Returns
+    -------
+    object
+        ``first()``'s result or ``fallback()``'s. An interrupt kills the child.
     """
-    if not fork:
+    with beside(fallback, fork=fork) as later:
         out = first()
-        return out if accept(out) else fallback()
-    with _forked(fallback) as receive:
-        out = first()
-        return out if accept(out) else _received(receive, fallback)
+        return out if accept(out) else later.result()
 
 
 #: Called by a map, in this process, once its last jobs are all running (see :class:`TaskMap`).
@@ -227,8 +270,8 @@ class TaskMap(Protocol[J_contra, R]):
     ``on_drain(done)`` is called at most once per call, in this process, when every job has
     been handed to a worker and some are still running: ``done`` maps the indices of the
     jobs finished by then to their results. This process would only wait; the call may use
-    that time (the results of the jobs still running are kept until it returns). A map
-    without workers never calls it.
+    that time (the results of the jobs still running are kept until it returns). A call
+    that runs its jobs here (no workers, a single job, workers lost) never makes it.
     """
 
     @property
@@ -344,6 +387,10 @@ class Executor(Protocol):
         self, first: Callable[[], T], accept: Callable[[T], bool], fallback: Callable[[], U]
     ) -> T | U: ...
 
+    def beside(
+        self, there: Callable[[], U], *, idle_only: bool = False
+    ) -> AbstractContextManager[Later[U]]: ...
+
 
 class Serial:
     """Everything in this process, in order."""
@@ -358,14 +405,21 @@ class Serial:
     def side_by_side(
         self, here: Callable[[], T], there: Callable[[], U], *, idle_only: bool = False
     ) -> tuple[T, U]:
-        """``(here(), there())``."""
-        return here(), there()
+        """``(here(), there())``: :func:`side_by_side`, forked with more than one process."""
+        return side_by_side(here, there, fork=self.processes > 1, idle_only=idle_only)
 
     def first_accepted(
         self, first: Callable[[], T], accept: Callable[[T], bool], fallback: Callable[[], U]
     ) -> T | U:
-        """``first()`` if ``accept`` takes it, else ``fallback()``."""
-        return first_accepted(first, accept, fallback, fork=False)
+        """``first()`` if ``accept`` takes it, else ``fallback()``: :func:`first_accepted`,
+        forked with more than one process."""
+        return first_accepted(first, accept, fallback, fork=self.processes > 1)
+
+    def beside(
+        self, there: Callable[[], U], *, idle_only: bool = False
+    ) -> AbstractContextManager[Later[U]]:
+        """:func:`beside`, forked with more than one process."""
+        return beside(there, fork=self.processes > 1, idle_only=idle_only)
 
 
 class ForkedProcesses(Serial):
@@ -394,18 +448,6 @@ class ForkedProcesses(Serial):
             yield forked
         finally:
             forked.close()
-
-    def side_by_side(
-        self, here: Callable[[], T], there: Callable[[], U], *, idle_only: bool = False
-    ) -> tuple[T, U]:
-        """``(here(), there())`` with ``there`` in a child forked now (:func:`side_by_side`)."""
-        return side_by_side(here, there, fork=self.processes > 1, idle_only=idle_only)
-
-    def first_accepted(
-        self, first: Callable[[], T], accept: Callable[[T], bool], fallback: Callable[[], U]
-    ) -> T | U:
-        """:func:`first_accepted` with ``fallback`` in a child forked now."""
-        return first_accepted(first, accept, fallback, fork=self.processes > 1)
 
 
 def executor_for(processes: int) -> Serial:

@@ -116,7 +116,7 @@ def test_compare_keeps_the_finished_cases(tmp_path, after, delay):
     """``compare`` on (case 3, case 1): interrupted inside the first case's IPOPT solves,
     nothing is finished; interrupted inside the second, the first is in the JSON. (The
     second case's first stages run while the first case's optimal chain does: after its
-    progress line only its own optimal chain is left, about 2 s.)"""
+    progress line only its own optimal chain is left.)"""
     out = tmp_path / "compare.json"
     run = _Run(["compare", "table1_case3.toml", "table1_case1.toml", "--json", str(out)], tmp_path)
     if after == "first":

@@ -98,7 +98,7 @@ def test_the_field_is_deterministic_for_a_seed():
     json.dumps(a.to_dict())
 
 
-def test_the_directions_are_read_back_from_the_disk_cache_bit_for_bit(tmp_path):
+def test_the_directions_are_read_back_from_the_disk_cache_bit_for_bit(tmp_path, monkeypatch):
     """A process that finds the directions in its disk cache reads them, exactly as the
     Sobol draw gives them, without importing scipy.stats."""
     from scipy.stats import norm, qmc
@@ -119,6 +119,7 @@ def test_the_directions_are_read_back_from_the_disk_cache_bit_for_bit(tmp_path):
     assert len(list(tmp_path.glob("field_directions_*"))) == 1
     for _, values in runs:
         assert bytes.fromhex(values) == drawn.tobytes()
+    monkeypatch.setenv("ACROBOT_OCP_CACHE", str(tmp_path))  # not the user's cache
     assert np.array_equal(costate_directions(3, 32, 7), drawn)
     assert not costate_directions(3, 32, 7).flags.writeable
 

@@ -317,20 +317,49 @@ def test_strategy_registry_names_the_default_chain():
     assert all(STRATEGIES[name].name == name for name in STRATEGIES)
 
 
-@pytest.mark.parametrize("max_iter", [40, 200])
-def test_the_homotopy_beside_its_first_stage_is_the_homotopy_in_turn(table1, max_iter) -> None:
+@pytest.mark.parametrize("refused", [1, 2])
+def test_the_homotopy_beside_its_first_stage_is_the_homotopy_in_turn(
+    table1, monkeypatch, refused
+) -> None:
     """The later first-stage weights solved in a forked child while a weight's stage runs
-    give the attempts, and the solution, of trying the weights one after the other (a low
-    iteration cap makes the first weights fail, so the child's branch is the one used)."""
+    give the attempts, and the solution, of trying the weights one after the other. The
+    first ``refused`` weights are made to fail, so that the child's branch is the one used."""
+    import dataclasses
+
+    from acrobot_ocp.ocp.attempt import Session
+    from acrobot_ocp.ocp.strategies import RHO_START
+
+    run, adopt = Session.run, Session.adopt
+    adopted: list[int] = []
+
+    def run_refusing(self, n, g, rho, strategy, **kw):
+        a = run(self, n, g, rho, strategy, **kw)
+        cold = kw.get("prev") is None and kw.get("fix") is None
+        if cold and rho in RHO_START[:refused] and g is self.g_N:
+            a = self.attempts[-1] = dataclasses.replace(
+                a, ipopt_ok=False, status="Refused_By_The_Test"
+            )
+        return a
+
+    def adopt_counted(self, branch):
+        adopted.append(len(branch[1]))
+        return adopt(self, branch)
+
+    monkeypatch.setattr(Session, "run", run_refusing)  # the forked child inherits it
+    monkeypatch.setattr(Session, "adopt", adopt_counted)
     problem, traj, _ = table1[0]
-    serial, forked = (
-        solve_min_time(problem, traj, N=100, max_iter=max_iter, processes=n) for n in (1, 2)
-    )
+    results = []
+    for processes in (1, 2):
+        adopted.clear()
+        results.append(solve_min_time(problem, traj, N=100, processes=processes))
+        assert adopted  # the branch beside the refused weight is the one used
+    serial, forked = results
     untimed = [
         [{k: v for k, v in a.items() if k != "time"} for a in r.stats["attempts"]]
         for r in (serial, forked)
     ]
-    assert untimed[0] == untimed[1] and len(untimed[0]) >= 2
+    assert untimed[0] == untimed[1]
+    assert [a["status"] for a in untimed[0][:refused]] == ["Refused_By_The_Test"] * refused
     assert serial.success == forked.success and serial.tf == forked.tf
     np.testing.assert_array_equal(serial.u, forked.u)
     assert serial.message == forked.message

@@ -242,6 +242,52 @@ def test_the_early_polish_is_kept_only_for_the_final_best():
     assert clock.times["search"] == pytest.approx(1.0 - early.seconds)
 
 
+class _DrainingSerial(Serial):
+    """Serial, with a search map that reports the drain before its last job: the early
+    polish then always runs, on the optimum of every start but the last."""
+
+    @contextmanager
+    def pool(self, task, width):
+        class Draining:
+            lost = None
+
+            def __call__(self, jobs, on_drain=None):
+                done = {i: task(job) for i, job in enumerate(jobs[:-1])}
+                if on_drain is not None and jobs:
+                    on_drain(dict(done))
+                return [*done.values(), *(task(job) for job in jobs[-1:])]
+
+        yield Draining()
+
+
+def test_the_early_polish_when_kept_gives_the_serial_result(monkeypatch):
+    """Table I case 3 (every start reaches its one optimum, first from the first start): the
+    early polish is the one kept, and every number is the chain's without it."""
+    import acrobot_ocp.optimal.chain as chain
+
+    problem = load_problem("table1_case3.toml")
+    serial = refine(problem, processes=1)
+    kept = []
+    take = chain._EarlyPolish.take
+
+    def spy(self, archive, clock, notes):
+        out = take(self, archive, clock, notes)
+        kept.append(out is not None)
+        return out
+
+    monkeypatch.setattr(chain._EarlyPolish, "take", spy)
+    monkeypatch.setattr(chain, "executor_for", lambda processes: _DrainingSerial())
+    early = refine(problem, processes=1)
+    assert kept == [True]
+    assert early.status == serial.status == "optimal"
+    assert early.tf == serial.tf and np.array_equal(early.switch_times, serial.switch_times)
+    np.testing.assert_array_equal(early.lam0, serial.lam0)
+    assert early.local_optima == serial.local_optima and early.message == serial.message
+    assert early.second_order == serial.second_order
+    assert early.pmp.max_residual == serial.pmp.max_residual
+    assert list(early.stage_times) == list(serial.stage_times)
+
+
 @pytest.mark.parametrize("name", ["table1_case2.toml"])
 def test_the_early_polish_gives_the_serial_result(name):
     """Table I case 2: one start runs long after the others, which is when the early polish

@@ -22,8 +22,8 @@ __all__ = ["solve_min_time"]
 #: Tolerance of the acceptance test on the unscaled constraints (continuity defects and the
 #: terminal constraint), independent of IPOPT's own scaled convergence test.
 _FEAS_TOL = 1e-9
-#: Wall-time cap of one IPOPT call, s: a bad problem ends with a status, never a hang.
-_MAX_WALL = 60.0
+#: CPU-time cap of one IPOPT call, s: a bad problem ends with a status, never a hang.
+_MAX_CPU = 60.0
 
 
 def _options(problem: Problem, method: Method | None, **given: Any) -> tuple[DirectOptions, Method]:
@@ -241,8 +241,8 @@ def solve_min_time(
     start = time.perf_counter()
     session = Session(
         problem, opts.N, method_v, tf_max_v, guess,
-        ipopt_options(opts.tol, opts.max_iter, _MAX_WALL),
-        ipopt_options(opts.tol, opts.max_iter, _MAX_WALL, warm=True),
+        ipopt_options(opts.tol, opts.max_iter, _MAX_CPU),
+        ipopt_options(opts.tol, opts.max_iter, _MAX_CPU, warm=True),
         eps_key, feas_tol, executor_for(default_processes() if processes is None else processes),
     )  # fmt: skip
     accepted = _run_chain(session, strategies, opts.fallback)

@@ -97,6 +97,7 @@ BISECT = 2
 
 
 def _solved(a: Attempt) -> bool:
+    """IPOPT converged and the unscaled constraints hold: a stage to continue from."""
     return a.ipopt_ok and a.feasible
 
 

@@ -279,6 +279,7 @@ _ENTRY_DATA = ("tf", "signature", "arc_controls", "switch_times", "durations", "
 
 
 def _same_nodes(a: Any, b: Any) -> bool:
+    """Whether two node anchors (times, states), or their absence, are the same to the bit."""
     if a is None or b is None:
         return a is b
     return all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
