@@ -268,10 +268,11 @@ class TaskMap(Protocol[J_contra, R]):
     """``jobs -> [task(job) for job in jobs]``; ``lost`` says why workers were given up.
 
     ``on_drain(done)`` is called at most once per call, in this process, when every job has
-    been handed to a worker and some are still running: ``done`` maps the indices of the
-    jobs finished by then to their results. This process would only wait; the call may use
-    that time (the results of the jobs still running are kept until it returns). A call
-    that runs its jobs here (no workers, a single job, workers lost) never makes it.
+    been handed to a worker, some are still running and a worker is idle: ``done`` maps the
+    indices of the jobs finished by then to their results. This process would only wait,
+    beside an idle core; the call may use that time (the results of the jobs still running
+    are kept until it returns). A call that runs its jobs here (no workers, a single job,
+    workers lost) never makes it.
     """
 
     @property
@@ -345,7 +346,7 @@ class _ForkedMap(_InProcess[J, R]):
                 conn = idle.pop()
                 conn.send(pending.popleft())
                 busy.add(conn)
-            if on_drain is not None and not pending and busy:
+            if on_drain is not None and not pending and busy and idle:
                 drain, on_drain = on_drain, None
                 try:
                     drain(dict(results))

@@ -150,10 +150,10 @@ class Archive:
     ) -> None:
         """Solve the untried ones of ``candidates`` with ``run`` and record their optima.
 
-        ``on_last(provisional)`` is called once the last of them are all running in forked
-        workers (see :class:`~acrobot_ocp.parallel.TaskMap`): ``provisional`` is a copy of
-        this archive with the solutions finished by then recorded, in order, as if the others
-        had failed.
+        ``on_last(provisional)`` is called once the last of them are running in forked
+        workers and a worker is idle (see :class:`~acrobot_ocp.parallel.TaskMap`):
+        ``provisional`` is a copy of this archive with the solutions finished by then
+        recorded, in order, as if the others had failed.
         """
         jobs = self.untried(candidates)
 
