@@ -9,6 +9,7 @@ the energy law, and does it satisfy the necessary conditions?
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -558,13 +559,11 @@ def compare_cases(
         return
     executor = executor_for(default_processes())
     first = _first_stages(problems[0], N)
-    for problem, upcoming in zip(problems, [*problems[1:], None], strict=True):
-        if upcoming is None:
-            yield _last_stages(first, problem, seed)
-            return
+    for problem, upcoming in itertools.pairwise(problems):
         with executor.beside(partial(_first_stages, upcoming, N), idle_only=True) as later:
             yield _last_stages(first, problem, seed)
             first = later.result()
+    yield _last_stages(first, problems[-1], seed)
 
 
 def run(

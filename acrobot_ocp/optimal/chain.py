@@ -178,19 +178,36 @@ def refine(
     search = _search_settings(settings, starts)
     # Where the search forks, so do the checks (the same computations, so the same results).
     checks = executor_for(min(workers, search.width(len(starts.starts))))
+    archive, polished, notes = _search_and_polish(
+        problem, direct, starts, settings, search, executor_for(workers), checks, clock
+    )
+    local = archive.local_optima(polished.best)
+    answer = _answer(problem, polished, starts, notes, direct)
+    pmp, tf_doubling = _final_checks(problem, answer, polished, local, settings, checks, clock)
+    return _result(problem, answer, polished, starts, local, pmp, tf_doubling, clock, notes)
+
+
+def _search_and_polish(
+    problem: Problem,
+    direct: Any,
+    starts: Starts,
+    settings: RefineOptions,
+    search: SearchSettings,
+    executor: Executor,
+    checks: Executor,
+    clock: Stopwatch,
+) -> tuple[Archive, _Polished, list[str]]:
+    """The search, the polish of its best optimum (begun while its last start runs, see
+    :class:`_EarlyPolish`) and the notes of both."""
 
     def polish(archive: Archive, timer: Stopwatch, log: list[str]) -> _Polished:
         return _polish_best(problem, direct, archive, starts, settings, checks, timer, log)
 
     early = _EarlyPolish(polish)
     with clock("search"):
-        archive, notes = explore(problem, starts.starts, search, executor_for(workers), early)
+        archive, notes = explore(problem, starts.starts, search, executor, early)
     notes = starts.notes + notes
-    polished = early.take(archive, clock, notes) or polish(archive, clock, notes)
-    local = archive.local_optima(polished.best)
-    answer = _answer(problem, polished, starts, notes, direct)
-    pmp, tf_doubling = _final_checks(problem, answer, polished, local, settings, checks, clock)
-    return _result(problem, answer, polished, starts, local, pmp, tf_doubling, clock, notes)
+    return archive, early.take(archive, clock, notes) or polish(archive, clock, notes), notes
 
 
 def _ms_horizon(starts: Starts) -> float:
