@@ -364,7 +364,12 @@ class DirectOptions(_Options):
     N : int
         Number of control intervals; >= 2.
     substeps : int
-        RK4 steps per control interval; >= 1.
+        RK4 steps per control interval, at least; >= 1.
+    substep_tol : float
+        Largest error of the RK4 steps over one interval along the warm start, relative to the
+        state scale: ``substeps`` doubles until it holds (see
+        :func:`~acrobot_ocp.ocp.transcription.accurate_substeps`); > 0, ``inf`` keeps
+        ``substeps``.
     integrator : {"rk4", "cvodes"}
         Integrator over one interval (case-insensitive).
     tf_max : float or None
@@ -384,6 +389,7 @@ class DirectOptions(_Options):
 
     N: int = _option(100, Rule("int", low=2))
     substeps: int = _option(4, Rule("int", low=1))
+    substep_tol: float = _option(1e-3, Rule("float", low=0.0, strict=True, finite=False))
     integrator: str = _option("rk4", Rule("choice", choices=("rk4", "cvodes"), fold=True))
     tf_max: float | None = _option(None, Rule("float", low=0.0, strict=True, optional=True))
     max_iter: int = _option(200, Rule("int", low=1))

@@ -40,3 +40,21 @@ def test_issue_rows_end_optimal_below_the_direct_time(row):
     # The best optimum known, or a better one.
     assert result.tf <= best_known + 1e-9, result.message
     assert result.tf_doubling_change <= 1e-9
+
+
+def test_a_weak_map_point_ends_ok():
+    """Point 1 of the weak map (``beta = 1.5``, 12.6 s): with four RK4 steps per interval the
+    direct solve failed from the feedback start and even from the optimum (the grid's flow
+    was another one near the surface); with the substeps sized by the warm start the
+    comparison ends ``ok``, with ``tf_optimal <= tf_direct <= tf_feedback``. (The optimum's
+    PMP residual, 1.2e-7, is above issue 15's 1e-8: not this test's subject.)"""
+    from acrobot_ocp.compare import compare_case
+
+    z0 = (3.3343360215549454, 0.1894902668016345, -0.31118648441428665, -0.9103236486191624)
+    problem = Problem(make_acrobot(load_model("banavar_mahindrakar")), np.array(z0), beta=1.5)
+    case = compare_case(problem)
+    assert case.status == "ok", case.message
+    assert case.direct.success and case.direct.stats["method"] != "RK4(substeps=4, compiled=True)"
+    assert case.optimal.status == "optimal", case.optimal.message
+    assert case.optimal.tf <= case.direct.tf <= case.feedback.tf
+    assert case.optimal.tf == pytest.approx(11.581975403916, abs=1e-9)

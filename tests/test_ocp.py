@@ -363,3 +363,48 @@ def test_the_homotopy_beside_its_first_stage_is_the_homotopy_in_turn(
     assert serial.success == forked.success and serial.tf == forked.tf
     np.testing.assert_array_equal(serial.u, forked.u)
     assert serial.message == forked.message
+
+
+# ------------------------------------------------------- the integrator sized by the warm start
+#: A point of the weak map (sweeps/gap_map_weak.toml, index 1): a 12.6 s swing-up at beta = 1.5.
+WEAK_Z0 = (3.3343360215549454, 0.1894902668016345, -0.31118648441428665, -0.9103236486191624)
+
+
+def _grid_guess(problem: Problem, N: int = 100):
+    from acrobot_ocp.ocp.warmstart import guess_from, state_scale
+    from acrobot_ocp.simulate import simulate
+
+    guess = guess_from(simulate(problem).energy_phase(), problem, N)
+    return guess, state_scale(guess, problem)
+
+
+def test_the_default_substeps_serve_table1(table1) -> None:
+    """Table I's feedback starts are resolved by the default four RK4 steps (error 1e-6 to
+    5e-5 of the state scale, below the 1e-3 of the default ``substep_tol``)."""
+    from acrobot_ocp.ocp.transcription import accurate_substeps, rk4_error
+
+    for problem, _, r in table1:
+        guess, scale = _grid_guess(problem)
+        assert rk4_error(problem.model, guess, 4, scale) <= 1e-4, problem.name
+        assert accurate_substeps(problem.model, guess, scale, 4, 1e-3) == 4
+        assert r.stats["method"] == repr(RK4(substeps=4))
+
+
+def test_a_long_swing_up_gets_more_substeps() -> None:
+    """Near the surface the weak map's swing-up moves fast: four steps err by about 1e-2 of the
+    state scale; the chosen substeps are the fewest doublings that meet the tolerance, and
+    each doubling divides the error by about 16 (RK4 is of order 4)."""
+    from acrobot_ocp.dynamics import make_acrobot
+    from acrobot_ocp.ocp.transcription import accurate_substeps, rk4_error
+
+    problem = Problem(make_acrobot(), np.array(WEAK_Z0), beta=1.5, eps=0.1)
+    guess, scale = _grid_guess(problem)
+    errors = [rk4_error(problem.model, guess, s, scale) for s in (4, 8, 16)]
+    assert errors[0] > 1e-3
+    assert 10.0 < errors[0] / errors[1] < 25.0 and 10.0 < errors[1] / errors[2] < 25.0
+    for tol in (1e-3, 1e-4):
+        chosen = accurate_substeps(problem.model, guess, scale, 4, tol)
+        assert rk4_error(problem.model, guess, chosen, scale) <= tol
+        assert rk4_error(problem.model, guess, chosen // 2, scale) > tol
+    assert accurate_substeps(problem.model, guess, scale, 4, np.inf) == 4
+    assert accurate_substeps(problem.model, guess, scale, 4, 1e-30) == 64  # MAX_SUBSTEPS

@@ -48,6 +48,7 @@ GOOD = {
     "direct": {
         "N": 50,
         "substeps": 1,
+        "substep_tol": float("inf"),
         "integrator": "CVODES",
         "tf_max": 12.5,
         "max_iter": 1,
@@ -89,6 +90,9 @@ BAD = [
     ("direct", "N", math.nan),
     ("direct", "substeps", 0),
     ("direct", "substeps", 4.5),
+    ("direct", "substep_tol", 0.0),
+    ("direct", "substep_tol", -1e-3),
+    ("direct", "substep_tol", "1e-3"),
     ("direct", "integrator", "euler"),
     ("direct", "integrator", 4),
     ("direct", "tf_max", 0.0),

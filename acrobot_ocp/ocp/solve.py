@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -14,8 +15,8 @@ from ..problem import Problem
 from .attempt import Attempt, Session, ipopt_options
 from .result import OCPResult
 from .strategies import DEFAULT_CHAIN, STRATEGIES
-from .transcription import CVODES, RK4, Method, terminal_in_eps
-from .warmstart import Guess, feedback_guess
+from .transcription import CVODES, RK4, Method, accurate_substeps, terminal_in_eps
+from .warmstart import Guess, feedback_guess, guess_from, state_scale
 
 __all__ = ["solve_min_time"]
 
@@ -34,6 +35,18 @@ def _options(problem: Problem, method: Method | None, **given: Any) -> tuple[Dir
     if not isinstance(method, (RK4, CVODES)):
         raise ValueError(f"method must be RK4(...) or CVODES(...), got {method!r}")
     return opts, method
+
+
+def _sized_for(method: Method, problem: Problem, guess: Any, opts: DirectOptions) -> Method:
+    """The default RK4 with as many substeps as the warm start needs (``[direct]
+    substep_tol``); any other method, or no warm start to measure, as it is."""
+    if not isinstance(method, RK4) or guess is None:
+        return method
+    g = guess_from(guess, problem, opts.N)
+    substeps = accurate_substeps(
+        problem.model, g, state_scale(g, problem), method.substeps, opts.substep_tol
+    )
+    return method if substeps == method.substeps else replace(method, substeps=substeps)
 
 
 def _warm_start(problem: Problem, guess: Any, opts: DirectOptions) -> tuple[Any, float]:
@@ -162,8 +175,8 @@ def solve_min_time(
     ----------
     problem : Problem
         Model, ``z0``, ``beta``, ``eps``; its ``[direct]`` table may set ``N``, ``substeps``,
-        ``integrator`` (``"rk4"``/``"cvodes"``), ``tf_max``, ``tol``, ``max_iter``,
-        ``fallback``. Explicit arguments win over the table.
+        ``substep_tol``, ``integrator`` (``"rk4"``/``"cvodes"``), ``tf_max``, ``tol``,
+        ``max_iter``, ``fallback``. Explicit arguments win over the table.
     guess : Trajectory, OCPResult or None
         Warm start. A feedback ``Trajectory`` (``t``, ``z``, ``u``, ``tf``, optionally ``arcs``
         and ``sample``) is sampled at the scaled nodes and gives the default ``tf_max`` (its
@@ -175,7 +188,11 @@ def solve_min_time(
     N : int
         Number of control intervals (default 100).
     method : RK4 or CVODES
-        Integrator over one interval (default ``RK4(substeps=4)``).
+        Integrator over one interval, used as given. Default: RK4 with the ``[direct]``
+        ``substeps`` (4), doubled until its error over one interval along the warm start is at
+        most ``substep_tol`` (1e-3 of the state scale; see
+        :func:`~acrobot_ocp.ocp.transcription.accurate_substeps`): long swing-ups move fast
+        near the energy surface.
     tf_max : float
         Upper bound on ``tf``, s.
     tol : float
@@ -237,6 +254,8 @@ def solve_min_time(
         problem, method, N=N, tf_max=tf_max, tol=tol, max_iter=max_iter, fallback=fallback
     )
     guess, tf_max_v = _warm_start(problem, guess, opts)
+    if method is None:  # an explicit method is the caller's own choice
+        method_v = _sized_for(method_v, problem, guess, opts)
     eps_key = None if terminal_in_eps(problem.model) else problem.eps
     start = time.perf_counter()
     session = Session(

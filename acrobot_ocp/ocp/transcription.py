@@ -14,6 +14,7 @@ much slower to build and to evaluate.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -24,8 +25,18 @@ import numpy as np
 from ..caching import model_cache
 from ..dynamics import ControlAffineModel, ParametricModel, parametric_model
 from ..integrators import rk4
+from .warmstart import Guess
 
-__all__ = ["CVODES", "RK4", "Method", "build_nlp", "terminal_in_eps"]
+__all__ = [
+    "CVODES",
+    "MAX_SUBSTEPS",
+    "RK4",
+    "Method",
+    "accurate_substeps",
+    "build_nlp",
+    "rk4_error",
+    "terminal_in_eps",
+]
 
 
 # ------------------------------------------------------------------------------------ methods
@@ -63,6 +74,63 @@ class CVODES:
 
 
 Method = RK4 | CVODES
+
+#: Most RK4 steps per control interval that :func:`accurate_substeps` chooses.
+MAX_SUBSTEPS = 64
+
+
+def rk4_error(model: ControlAffineModel, guess: Guess, substeps: int, scale: np.ndarray) -> float:
+    """Largest error of ``substeps`` RK4 steps over one interval of a warm start, relative to
+    the state scale (dimensionless).
+
+    Parameters
+    ----------
+    model : ControlAffineModel
+    guess : Guess
+        Node states ``(N + 1, nx)``, interval controls ``(N,)`` and ``tf``, s.
+    substeps : int
+    scale : numpy.ndarray
+        The state scale ``D``, shape ``(nx,)``.
+
+    Returns
+    -------
+    float
+        ``max_k max_i |F_s(z_k, u_k) - F_2s(z_k, u_k)|_i / D_i``, with ``F_s`` the ``s``-step
+        RK4 map over ``h = tf / N``: the error of ``F_s`` within 1/16 (RK4 is of order 4).
+    """
+    z = np.asarray(guess.z[:-1], dtype=float)
+    u = np.asarray(guess.u, dtype=float)
+    h = float(guess.tf) / len(u)
+
+    def rhs(y: np.ndarray) -> np.ndarray:
+        return np.asarray(model.f(y, u), dtype=float)
+
+    coarse, fine = rk4(rhs, z, h, substeps), rk4(rhs, z, h, 2 * substeps)
+    return float(np.max(np.abs(coarse - fine) / np.asarray(scale, dtype=float)))
+
+
+def accurate_substeps(
+    model: ControlAffineModel, guess: Guess, scale: np.ndarray, least: int, tol: float
+) -> int:
+    """RK4 substeps per interval for a warm start: ``least``, doubled until the error of
+    :func:`rk4_error` along the warm start is at most ``tol`` (or :data:`MAX_SUBSTEPS`).
+
+    Notes
+    -----
+    On a long swing-up the motion near the energy surface is fast: along the weak map's
+    12.6 s feedback trajectory four steps of 0.03 s err by 1e-2 of the state scale, and the
+    NLP's grid trajectory is then that of another flow (IPOPT fails even from the exact
+    optimum). A non-finite error (a warm start that leaves the model's domain) keeps
+    ``least``.
+    """
+    substeps = least
+    while substeps < MAX_SUBSTEPS:
+        with np.errstate(all="ignore"):
+            error = rk4_error(model, guess, substeps, scale)
+        if not (math.isfinite(error) and error > tol):
+            break
+        substeps *= 2
+    return substeps
 
 
 # ---------------------------------------------------------------------------- NLP construction
