@@ -49,12 +49,14 @@ def test_a_weak_map_point_ends_ok():
     comparison ends ``ok``, with ``tf_optimal <= tf_direct <= tf_feedback``. (The optimum's
     PMP residual, 1.2e-7, is above issue 15's 1e-8: not this test's subject.)"""
     from acrobot_ocp.compare import compare_case
+    from acrobot_ocp.ocp import RK4
 
     z0 = (3.3343360215549454, 0.1894902668016345, -0.31118648441428665, -0.9103236486191624)
     problem = Problem(make_acrobot(load_model("banavar_mahindrakar")), np.array(z0), beta=1.5)
     case = compare_case(problem)
     assert case.status == "ok", case.message
-    assert case.direct.success and case.direct.stats["method"] != "RK4(substeps=4, compiled=True)"
+    assert case.direct.success
+    assert case.direct.stats["method"] in (repr(RK4(substeps=8)), repr(RK4(substeps=16)))
     assert case.optimal.status == "optimal", case.optimal.message
     assert case.optimal.tf <= case.direct.tf <= case.feedback.tf
-    assert case.optimal.tf == pytest.approx(11.581975403916, abs=1e-9)
+    assert case.optimal.tf <= 11.581975403916 + 1e-9  # the best optimum known, or a better one

@@ -395,7 +395,7 @@ def test_a_long_swing_up_gets_more_substeps() -> None:
     state scale; the chosen substeps are the fewest doublings that meet the tolerance, and
     each doubling divides the error by about 16 (RK4 is of order 4)."""
     from acrobot_ocp.dynamics import make_acrobot
-    from acrobot_ocp.ocp.transcription import accurate_substeps, rk4_error
+    from acrobot_ocp.ocp.transcription import MAX_SUBSTEPS, accurate_substeps, rk4_error
 
     problem = Problem(make_acrobot(), np.array(WEAK_Z0), beta=1.5, eps=0.1)
     guess, scale = _grid_guess(problem)
@@ -407,4 +407,30 @@ def test_a_long_swing_up_gets_more_substeps() -> None:
         assert rk4_error(problem.model, guess, chosen, scale) <= tol
         assert rk4_error(problem.model, guess, chosen // 2, scale) > tol
     assert accurate_substeps(problem.model, guess, scale, 4, np.inf) == 4
-    assert accurate_substeps(problem.model, guess, scale, 4, 1e-30) == 64  # MAX_SUBSTEPS
+    assert accurate_substeps(problem.model, guess, scale, 4, 1e-30) == MAX_SUBSTEPS
+    assert accurate_substeps(problem.model, guess, scale, 5, 1e-30) == MAX_SUBSTEPS
+    assert accurate_substeps(problem.model, guess, scale, 32, 1e-30) == 32  # never fewer
+
+
+def test_the_direct_solve_sizes_only_its_default_integrator() -> None:
+    """``solve_min_time`` sizes the RK4 of its options from the warm start, whatever form the
+    warm start takes; an explicit method, no warm start or ``substep_tol = inf`` keep it."""
+    from acrobot_ocp.dynamics import make_acrobot
+    from acrobot_ocp.ocp.solve import _options, _sized_for
+    from acrobot_ocp.ocp.warmstart import guess_from
+    from acrobot_ocp.simulate import simulate
+
+    problem = Problem(make_acrobot(), np.array(WEAK_Z0), beta=1.5, eps=0.1)
+    opts, method = _options(problem, None)
+    assert method == RK4(substeps=4)
+    feedback = simulate(problem).energy_phase()
+    on_grid = guess_from(feedback, problem, opts.N)
+    for guess in (feedback, on_grid):
+        assert _sized_for(method, problem, guess, opts).substeps == 8
+    assert _sized_for(method, problem, None, opts) == method
+    assert _sized_for(CVODES(), problem, feedback, opts) == CVODES()
+    fixed = problem.replace(settings={"direct": {"substep_tol": float("inf")}})
+    assert _sized_for(method, fixed, feedback, fixed.options("direct")) == method
+    # A warm start with a non-finite state is left to IPOPT to fail on, not refused here.
+    broken = type(on_grid)(on_grid.tf, np.where(np.arange(4) == 2, np.nan, on_grid.z), on_grid.u)
+    assert _sized_for(method, problem, broken, opts) == method

@@ -75,8 +75,9 @@ class CVODES:
 
 Method = RK4 | CVODES
 
-#: Most RK4 steps per control interval that :func:`accurate_substeps` chooses.
-MAX_SUBSTEPS = 64
+#: Most RK4 steps per control interval that :func:`accurate_substeps` chooses: each count
+#: compiles its interval functions once per machine, 54 s for 8 steps and 208 s for 16 here.
+MAX_SUBSTEPS = 16
 
 
 def rk4_error(model: ControlAffineModel, guess: Guess, substeps: int, scale: np.ndarray) -> float:
@@ -113,23 +114,28 @@ def accurate_substeps(
     model: ControlAffineModel, guess: Guess, scale: np.ndarray, least: int, tol: float
 ) -> int:
     """RK4 substeps per interval for a warm start: ``least``, doubled until the error of
-    :func:`rk4_error` along the warm start is at most ``tol`` (or :data:`MAX_SUBSTEPS`).
+    :func:`rk4_error` along the warm start is at most ``tol``, and at most
+    :data:`MAX_SUBSTEPS` (or ``least`` if that is more).
 
     Notes
     -----
     On a long swing-up the motion near the energy surface is fast: along the weak map's
     12.6 s feedback trajectory four steps of 0.03 s err by 1e-2 of the state scale, and the
     NLP's grid trajectory is then that of another flow (IPOPT fails even from the exact
-    optimum). A non-finite error (a warm start that leaves the model's domain) keeps
+    optimum). The error is that of one interval, ``tf / N``: a coarser grid needs more steps.
+    A warm start the error cannot be evaluated on (it leaves the model's domain) keeps
     ``least``.
     """
     substeps = least
     while substeps < MAX_SUBSTEPS:
-        with np.errstate(all="ignore"):
-            error = rk4_error(model, guess, substeps, scale)
+        try:
+            with np.errstate(all="ignore"):
+                error = rk4_error(model, guess, substeps, scale)
+        except (ValueError, FloatingPointError):  # the model refuses a non-finite state
+            break
         if not (math.isfinite(error) and error > tol):
             break
-        substeps *= 2
+        substeps = min(2 * substeps, MAX_SUBSTEPS)
     return substeps
 
 
