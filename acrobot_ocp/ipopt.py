@@ -27,13 +27,21 @@ IpoptOptions = tuple[tuple[str, Any], ...]
 
 
 def _common(tol: float, max_iter: int) -> dict[str, Any]:
-    """No output, ``tol`` on both the scaled optimality test and the constraint violation."""
+    """No output, ``tol`` on both the scaled optimality test and the constraint violation,
+    and the filter's ceiling on the violation at 1.
+
+    The ceiling is ``theta_max = theta_max_fact * max(1, theta_0)``. IPOPT's default factor,
+    1e4, lets a step trade feasibility for a shorter horizon: from a start on the target (the
+    energy law's arcs over 8.5 s) the first step of a switching-time solve went to
+    ``|g| = 44`` and the solve never came back. With the factor 1 that step is refused.
+    """
     return {
         "print_level": 0,
         "sb": "yes",
         "tol": tol,
         "constr_viol_tol": tol,
         "max_iter": max_iter,
+        "theta_max_fact": 1.0,
     }
 
 
@@ -60,15 +68,12 @@ def ipopt_options(tol: float, max_iter: int, max_cpu: float, *, warm: bool = Fal
         honor_original_bounds="yes",
         # Start near the warm start and stay there: a small monotone barrier (the
         # adaptive rule and mu_init = 0.1 first push the iterate far into the interior,
-        # where the long-horizon shooting blows up), controls allowed to start on
-        # their bounds, and the filter's ceiling on the constraint violation
-        # (theta_max = theta_max_fact * max(1, theta_0)) at 1 so that steps cannot trade
-        # feasibility for a shorter horizon.
+        # where the long-horizon shooting blows up) and controls allowed to start on
+        # their bounds.
         mu_strategy="monotone",
         mu_init=1e-4,
         bound_push=1e-6,
         bound_frac=1e-6,
-        theta_max_fact=1.0,
     )
     if warm:
         # Keep the previous point (multipliers included) and start with a barrier as small

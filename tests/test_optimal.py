@@ -388,25 +388,16 @@ def test_coarse_search_grid_still_gives_the_accurate_optimum():
 
 
 def test_search_gives_up_after_unsolved_rounds():
-    """Table I case 2: the optimum of the feedback arcs with its shortest interior arc dropped
-    (its neighbours merged; a move the search once made) is infeasible in its box. Unbounded
+    """Table I case 2 with two bang arcs (the optimum has six): too few pumps to reach the
+    energy surface, so every round of the solve ends far from ``S = 0``. Unbounded
     (``max_failures=99``) the solve fails; by default it stops no later, and says why: either
     it gave up after the third unsolved round that did not halve the constraint violation, or
     IPOPT declared the problem infeasible first. Which of the two, and after how many
     iterations, depends on the CPU's floating-point path, so only the properties are asserted.
     (The double-integrator tests cover the other side: from ``d = (1, 1)`` the box must move
     through infeasible rounds that do halve it.)"""
-    from acrobot_ocp.simulate import simulate
-    from acrobot_ocp.structure import structure_from_trajectory
-
     problem = load_problem("table1_case2.toml")
-    fb = structure_from_trajectory(simulate(problem), problem)
-    first = solve_switching_times(problem, fb.arc_controls, fb.durations, polish=False)
-    assert first.tf == pytest.approx(4.41071678, abs=1e-6)
-    u, d = list(first.arc_controls), list(first.durations)
-    j = 1 + int(np.argmin(d[1:-1]))
-    controls = [*u[: j - 1], u[j - 1], *u[j + 2 :]]
-    durations = [*d[: j - 1], d[j - 1] + d[j] + d[j + 1], *d[j + 2 :]]
+    controls, durations = [4.0, -4.0], [2.2, 2.2]
     free = solve_switching_times(problem, controls, durations, polish=False, max_failures=99)
     assert not free.success
     given_up = solve_switching_times(problem, controls, durations, polish=False)
