@@ -21,7 +21,7 @@ from acrobot_ocp import ExternalControl, verify_control
 from acrobot_ocp.compare import SUMMARY_COLUMNS, CaseComparison, Comparison, gap_census
 from acrobot_ocp.ocp import solve_min_time
 from acrobot_ocp.optimal import OptimalResult, SwitchingTimeSolution, refine
-from acrobot_ocp.optimal.chain import DIRECT_MARGIN, _answer, _Polished
+from acrobot_ocp.optimal.answer import DIRECT_MARGIN, Polished, choose_answer
 from acrobot_ocp.optimal.starts import Starts
 from acrobot_ocp.problem import Problem, load_problem
 from acrobot_ocp.reference import DoubleIntegrator
@@ -53,7 +53,7 @@ def grid_direct(t_nodes, u, tf=None):
 NEAR_OPTIMAL = grid_direct([0.0, 0.6, T_SWITCH, 1.8, 2.39], [4.0 - 1e-9, 4.0, -4.0, -4.0 + 2e-9])
 
 
-def _unverified(tf: float) -> _Polished:
+def _unverified(tf: float) -> Polished:
     """A switching-time solution whose indirect check did not run (status ``unverified``)."""
     durations = np.array([T_SWITCH, tf - T_SWITCH])
     sto = SwitchingTimeSolution(
@@ -62,13 +62,13 @@ def _unverified(tf: float) -> _Polished:
         steps=(8, 8), h_max=0.2, iterations=1, removed=0, status="converged", success=True,
         message="constructed",
     )  # fmt: skip
-    return _Polished(sto=sto)
+    return Polished(sto=sto)
 
 
 def test_a_verified_direct_faster_than_the_feedback_is_the_answer(case3):
     problem, fb, starts = case3
     notes: list[str] = []
-    a = _answer(problem, _Polished(), starts, notes, NEAR_OPTIMAL)
+    a = choose_answer(problem, Polished(), starts, notes, NEAR_OPTIMAL)
     # The control verified is the direct's, set on its bounds, arcs merged, held a margin on.
     control = ExternalControl("arcs", [0.0, T_SWITCH, 2.39 * (1 + DIRECT_MARGIN)], [4.0, -4.0])
     arrival = verify_control(problem, control)
@@ -91,7 +91,7 @@ def test_without_a_feasible_direct_the_feedback_arcs_are_the_answer(case3):
         (grid_direct([0.0, 1.0, 2.3], [4.0, 4.0]), "re-integrated: infeasible"),
     ):
         notes: list[str] = []
-        a = _answer(problem, _Polished(), starts, notes, direct)
+        a = choose_answer(problem, Polished(), starts, notes, direct)
         assert a.status == "fallback_feedback" and not a.success
         assert a.tf == fb.tf and a.controls == starts.feedback.arc_controls
         assert "returning the feedback arcs" in notes[-1] and why in notes[-1]
@@ -100,11 +100,11 @@ def test_without_a_feasible_direct_the_feedback_arcs_are_the_answer(case3):
 def test_an_unverified_answer_slower_than_a_verified_direct_is_replaced(case3):
     problem, _, starts = case3
     notes: list[str] = []
-    a = _answer(problem, _unverified(2.40), starts, notes, NEAR_OPTIMAL)
+    a = choose_answer(problem, _unverified(2.40), starts, notes, NEAR_OPTIMAL)
     assert 2.394 < a.tf < 2.40 and a.status == "fallback_direct"
     assert "indirect shooting did not converge (switching-time tf = 2.4 s)" in notes[-1]
     # Faster than the verified direct, it stays (its status says it is unverified).
-    a = _answer(problem, _unverified(2.39), starts, [], NEAR_OPTIMAL)
+    a = choose_answer(problem, _unverified(2.39), starts, [], NEAR_OPTIMAL)
     assert a.status == "unverified" and a.tf == 2.39
 
 

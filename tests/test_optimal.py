@@ -27,7 +27,8 @@ from acrobot_ocp.optimal import (
     shoot_indirect,
     solve_switching_times,
 )
-from acrobot_ocp.optimal.chain import _Polished, read_settings
+from acrobot_ocp.optimal.answer import Polished
+from acrobot_ocp.optimal.chain import read_settings
 from acrobot_ocp.optimal.search import SearchSettings, explore, neighbours
 from acrobot_ocp.optimal.starts import collect_starts
 from acrobot_ocp.optimal.timing import Stopwatch
@@ -226,7 +227,7 @@ def test_the_early_polish_is_kept_only_for_the_final_best():
     def polish(archive, clock, notes):
         clock.add("switching_time", 0.25)
         notes.append("polished")
-        return _Polished(best=archive.best())
+        return Polished(best=archive.best())
 
     provisional = Archive(optima={("+-", 2000000): entry(2.0)})
     early = _EarlyPolish(polish)

@@ -9,7 +9,8 @@ control on each arc) into the exact extremal of that structure and checks it:
    arc durations are the variables of a small NLP with the terminal constraint
    ``g(z(tf)) = 0``, integrated by extrapolated explicit midpoint steps (:mod:`.flow`).
 2. **Indirect polish** (:func:`shoot_indirect`, :mod:`.indirect`): Newton on
-   ``(lam(0), t_1..t_{m-1}, tf, nu)`` with the exact Jacobian of the PMP residuals.
+   ``(lam(0), t_1..t_{m-1}, tf, nu)`` with the exact Jacobian of the PMP residuals; by
+   multiple shooting (:func:`shoot_indirect_ms`) where one flow cannot resolve them.
 3. **Second-order check** (:func:`second_order_check`, :mod:`.second_order`): strict
    bang-bang on a dense grid and a positive definite reduced Hessian.
 4. **Global search and the chain** (:func:`refine`, :mod:`.chain`): starts from the feedback
@@ -24,7 +25,7 @@ the energy surface and the double integrator with the target ``z = 0``.
 from ..parallel import default_processes
 from .chain import refine
 from .flow import H_COARSE, H_FINE, STAGES
-from .indirect import costate_from_multiplier, shoot_indirect
+from .indirect import costate_from_multiplier, shoot_indirect, shoot_indirect_ms
 from .result import IndirectSolution, OptimalResult, OptimalTrajectory, SwitchingTimeSolution
 from .second_order import dense_trajectory, second_order_check
 from .starts import FIELD_HORIZON
@@ -45,5 +46,6 @@ __all__ = [
     "refine",
     "second_order_check",
     "shoot_indirect",
+    "shoot_indirect_ms",
     "solve_switching_times",
 ]

@@ -6,7 +6,8 @@
    (:func:`~acrobot_ocp.optimal.search.explore`);
 4. polish the best optimum: accurate switching times, indirect shooting, dense samples and
    the second-order check, with a repair when ``lam4`` has the wrong sign inside an arc;
-5. the answer and its status (never slower than the feedback law);
+5. the answer and its status, never slower than the feedback law
+   (:func:`~acrobot_ocp.optimal.answer.choose_answer`);
 6. final checks: Pontryagin verification and the step-doubling check;
 7. the :class:`~acrobot_ocp.optimal.result.OptimalResult`.
 """
@@ -24,20 +25,23 @@ from typing import Any
 
 import numpy as np
 
-from ..external import ExternalControl
 from ..options import RefineOptions
 from ..parallel import Executor, Serial, default_processes, executor_for
 from ..pmp import PMPReport, verify
 from ..problem import Problem
-from ..referee import verify_control
-from ..terminal import terminal_constraint
+from .answer import Answer, Polished, choose_answer
 from .flow import H_COARSE, H_FINE, STAGES, sto_hessian
-from .indirect import costate_from_multiplier, shoot_indirect
-from .multiple_shooting import MS_HORIZON, ms_halved_step_change
+from .indirect import costate_from_multiplier, shoot_indirect, shoot_indirect_ms
+from .multiple_shooting import (
+    MS_HORIZON,
+    Layout,
+    layout_for,
+    ms_halved_step_change,
+    node_states,
+)
 from .result import (
     IndirectSolution,
     OptimalResult,
-    OptimalTrajectory,
     SwitchingTimeSolution,
     signature,
 )
@@ -175,14 +179,14 @@ def refine(
     assert workers is not None  # read_settings resolves the default
     clock = Stopwatch()
     starts = collect_starts(problem, direct, feedback, settings, executor_for(workers), clock)
-    search = _search_settings(settings, starts)
+    search = _search_settings(problem, settings, starts)
     # Where the search forks, so do the checks (the same computations, so the same results).
     checks = executor_for(min(workers, search.width(len(starts.starts))))
     archive, polished, notes = _search_and_polish(
         problem, direct, starts, settings, search, executor_for(workers), checks, clock
     )
     local = archive.local_optima(polished.best)
-    answer = _answer(problem, polished, starts, notes, direct)
+    answer = choose_answer(problem, polished, starts, notes, direct)
     pmp, tf_doubling = _final_checks(problem, answer, polished, local, settings, checks, clock)
     return _result(problem, answer, polished, starts, local, pmp, tf_doubling, clock, notes)
 
@@ -196,11 +200,11 @@ def _search_and_polish(
     executor: Executor,
     checks: Executor,
     clock: Stopwatch,
-) -> tuple[Archive, _Polished, list[str]]:
+) -> tuple[Archive, Polished, list[str]]:
     """The search, the polish of its best optimum (begun while its last start runs, see
     :class:`_EarlyPolish`) and the notes of both."""
 
-    def polish(archive: Archive, timer: Stopwatch, log: list[str]) -> _Polished:
+    def polish(archive: Archive, timer: Stopwatch, log: list[str]) -> Polished:
         return _polish_best(problem, direct, archive, starts, settings, checks, timer, log)
 
     early = _EarlyPolish(polish)
@@ -210,36 +214,30 @@ def _search_and_polish(
     return archive, early.take(archive, clock, notes) or polish(archive, clock, notes), notes
 
 
-def _ms_horizon(starts: Starts) -> float:
+def _ms_horizon(problem: Problem, starts: Starts) -> float:
     """The horizon above which a switching-time solve shoots multiply: ``0`` (always) for a
-    long swing-up, one whose feedback and direct final times both exceed ``MS_HORIZON``,
-    else ``inf`` (never). Deciding per problem, not per start, keeps every start of one
-    problem on the same method."""
+    long swing-up, one whose feedback and direct final times both exceed ``MS_HORIZON``, and
+    for a balance target (the upright point or the catch set), else ``inf`` (never).
+
+    A flow into the upright equilibrium is unstable at any horizon: on Table I case 2 to the
+    catch set (5.6 s) a shift of one switch moves the final state by 600 to 5500 times as
+    much. Deciding per problem, not per start, keeps every start of one problem on the same
+    method.
+    """
+    if problem.terminal_set.kind != "energy":
+        return 0.0
     known = [t for t in (starts.tf_feedback, starts.tf_direct) if math.isfinite(t)]
     return 0.0 if known and min(known) > MS_HORIZON else math.inf
 
 
-def _search_settings(settings: RefineOptions, starts: Starts) -> SearchSettings:
+def _search_settings(problem: Problem, settings: RefineOptions, starts: Starts) -> SearchSettings:
     rounds = settings.max_rounds
     return SearchSettings(
         seed=settings.seed, n_starts=settings.n_starts, max_arcs=settings.max_arcs,
         max_rounds=(0 if starts.from_field else 3) if rounds is None else rounds,
         explore_margin=settings.explore_margin, neighbours=settings.neighbours,
-        h_max=settings.h_max, h_search=settings.h_search, ms_horizon=_ms_horizon(starts),
+        h_max=settings.h_max, h_search=settings.h_search, ms_horizon=_ms_horizon(problem, starts),
     )  # fmt: skip
-
-
-@dataclass
-class _Polished:
-    """The best optimum polished: the last attempt's solutions and checks."""
-
-    sto: SwitchingTimeSolution | None = None
-    ind: IndirectSolution | None = None
-    traj: OptimalTrajectory | None = None
-    second: dict[str, Any] = field(
-        default_factory=lambda: {"verdict": "not_run", "min_eigenvalue": math.nan}
-    )
-    best: dict[str, Any] | None = None  # the archive's entry polished last
 
 
 @dataclass
@@ -250,10 +248,10 @@ class _EarlyPolish:
     running found a better optimum, or the polish repaired the structure) it is dropped and
     the final best polished after the search, as without it."""
 
-    polish: Callable[[Archive, Stopwatch, list[str]], _Polished]
+    polish: Callable[[Archive, Stopwatch, list[str]], Polished]
     entry: dict[str, Any] | None = None
     nodes: Any = None
-    polished: _Polished | None = None
+    polished: Polished | None = None
     clock: Stopwatch = field(default_factory=Stopwatch)
     notes: list[str] = field(default_factory=list)
     seconds: float = 0.0
@@ -273,7 +271,7 @@ class _EarlyPolish:
         self.polished = None if repaired else polished
         self.seconds = time.perf_counter() - start
 
-    def take(self, archive: Archive, clock: Stopwatch, notes: list[str]) -> _Polished | None:
+    def take(self, archive: Archive, clock: Stopwatch, notes: list[str]) -> Polished | None:
         """The early polish if it polished ``archive``'s best (its times and notes then
         recorded as the polish's own), else ``None``."""
         best = archive.best()
@@ -311,11 +309,11 @@ def _polish_best(
     checks: Executor,
     clock: Stopwatch,
     notes: list[str],
-) -> _Polished:
+) -> Polished:
     """Accurate switching times, indirect shooting (beside the second-order Hessian), dense
     samples and the second-order check of the best optimum; where ``lam4`` has the wrong sign
     inside an arc, an opposite arc is inserted and the new best polished (3 attempts)."""
-    out = _Polished()
+    out = Polished()
     for _attempt in range(3):
         out.best = best = archive.best()
         if best is None:
@@ -324,7 +322,7 @@ def _polish_best(
             out.sto = sto = solve_switching_times(
                 problem, best["arc_controls"], best["durations"], h_max=settings.h_max,
                 h_search=settings.h_search, tol=settings.tol, nu=best["nu"],
-                ms_horizon=_ms_horizon(starts), anchors=archive.nodes_of(best),
+                ms_horizon=_ms_horizon(problem, starts), anchors=archive.nodes_of(best),
             )  # fmt: skip
         if not sto.success:
             notes.append(f"accurate switching-time solve failed: {sto.message}")
@@ -338,7 +336,9 @@ def _polish_best(
             out.traj = traj = dense_trajectory(
                 problem, sto.arc_controls, sto.durations, lam0, h_max=settings.h_max
             )
-            out.second = second_order_check(problem, sto, traj, hessian=hessian)
+            out.second = second_order_check(
+                problem, sto, traj, hessian=hessian, ms_nodes=_ms_nodes(problem, sto, starts)
+            )
         if out.second["verdict"] != "not_extremal":
             break
         fix = repair(traj)
@@ -346,7 +346,9 @@ def _polish_best(
             break
         with clock("search"):
             before = len(archive.optima)
-            task = StartSolver(problem, settings.h_max, settings.h_search, _ms_horizon(starts))
+            task = StartSolver(
+                problem, settings.h_max, settings.h_search, _ms_horizon(problem, starts)
+            )
             with Serial().pool(task, 1) as run:
                 archive.solve([("repair", *fix)], run)
         notes.append("lam4 had the wrong sign inside an arc: an opposite arc was inserted")
@@ -385,7 +387,33 @@ def _shoot(
                          f"from the direct costates: {retry.status}")  # fmt: skip
             if retry.success:
                 ind = retry
+    if not ind.success and sto.tf > _ms_horizon(problem, starts):
+        # One flow cannot resolve the residuals here (see _ms_horizon): shoot multiply, from
+        # the switching-time solution's nodes.
+        ms = shoot_indirect_ms(
+            problem, sto.arc_controls, sto.switch_times, sto.tf, sto.nu, nodes=sto.nodes,
+            h_max=settings.h_max,
+        )  # fmt: skip
+        notes.append(f"single-flow indirect shooting {ind.status}; {ms.message}")
+        if ms.success:
+            ind = ms
     return ind
+
+
+def _ms_nodes(
+    problem: Problem, sto: SwitchingTimeSolution, starts: Starts
+) -> tuple[Layout, np.ndarray] | None:
+    """Where the solve shot multiply (:func:`_ms_horizon`), the accurate grid's segments and
+    the optimum's node states on them: its second-order check is by multiple shooting.
+
+    The states are a multiple-shooting answer's own nodes; after a single-flow polish they
+    are its flow from ``z0``, which then resolves ``g`` (anchors of a start would leave
+    defects, and the multipliers fitted to them would be wrong)."""
+    if not sto.tf > _ms_horizon(problem, starts):
+        return None
+    layout = layout_for(sto.durations, sto.h_max)
+    nodes = sto.nodes if sto.status == "converged_ms" else None
+    return layout, node_states(problem, sto.arc_controls, sto.durations, layout, STAGES, nodes)
 
 
 def _hessian(problem: Problem, sto: SwitchingTimeSolution) -> np.ndarray:
@@ -393,123 +421,10 @@ def _hessian(problem: Problem, sto: SwitchingTimeSolution) -> np.ndarray:
     return sto_hessian(problem, list(sto.arc_controls), sto.durations, sto.nu, sto.steps, STAGES)
 
 
-@dataclass
-class _Answer:
-    """The solution returned and its status."""
-
-    tf: float
-    controls: tuple[float, ...]
-    switches: np.ndarray
-    lam0: np.ndarray
-    nu: np.ndarray
-    traj: OptimalTrajectory | None
-    status: str
-    success: bool
-
-
-def _answer(
-    problem: Problem, p: _Polished, starts: Starts, notes: list[str], direct: Any = None
-) -> _Answer:
-    """The indirect solution where it converged (else the switching-time one) and its status;
-    should the refinement not give a successful answer faster than the feedback law, the
-    fastest feasible candidate the run holds instead (:func:`_fallback_direct`)."""
-    nx = int(problem.model.nx)
-    sto, ind = p.sto, p.ind
-    if sto is None or not sto.success:
-        out = _Answer(math.nan, (), np.zeros(0), np.full(nx, math.nan), np.zeros(0), p.traj,
-                      "failed", False)  # fmt: skip
-    elif ind is not None and ind.success:
-        verdict = p.second["verdict"]
-        status = "optimal" if verdict == "strict_local_minimum" else "extremal"
-        out = _Answer(ind.tf, sto.arc_controls, ind.switch_times, ind.lam0, ind.nu, p.traj,
-                      status, True)  # fmt: skip
-    else:
-        lam0 = costate_from_multiplier(problem, sto)[0]
-        out = _Answer(sto.tf, sto.arc_controls, sto.switch_times, lam0, sto.nu, p.traj,
-                      "unverified", False)  # fmt: skip
-        notes.append(f"indirect shooting: {ind.message if ind else 'not run'}")
-    tf_fb = starts.tf_feedback
-    if out.success and not (math.isfinite(tf_fb) and out.tf > tf_fb + 1e-9):
-        return out
-    if out.status == "failed":
-        why = "no switching-time solution"
-    elif out.success:
-        why = f"its best, {out.tf:.10g} s, is slower than the feedback law's {tf_fb:.10g} s"
-    else:
-        why = f"indirect shooting did not converge (switching-time tf = {out.tf:.10g} s)"
-    # Candidates (tf, preference on a tie, answer, what it is): only feasible ones.
-    candidates: list[tuple[float, int, _Answer, str]] = []
-    if out.status == "unverified" and not out.tf > tf_fb + 1e-9:
-        candidates.append((out.tf, 0, out, "the unverified switching-time solution"))
-    fb = starts.feedback
-    if fb is not None and math.isfinite(tf_fb):
-        out_fb = _Answer(tf_fb, fb.arc_controls, fb.switch_times, np.full(nx, math.nan),
-                         np.zeros(0), None, "fallback_feedback", False)  # fmt: skip
-        candidates.append((tf_fb, 2, out_fb, "the feedback arcs"))
-    verified, note = _fallback_direct(problem, direct)
-    if verified is not None:
-        candidates.append((verified.tf, 1, verified, "the direct solution re-integrated"))
-        if fb is not None and math.isfinite(tf_fb) and verified.tf >= tf_fb:
-            note = f"the direct solution re-integrated arrives later, at {verified.tf:.10g} s"
-    if not candidates:
-        notes.append(f"refinement failed: {why}; {note}")
-        return out
-    tf, _, chosen, what = min(candidates, key=lambda c: (c[0], c[1]))
-    if chosen is not out:
-        notes.append(f"refinement failed: {why}; returning {what}: tf = {tf:.10g} s ({note})")
-    return chosen
-
-
-#: Relative horizon beyond the direct solution's own ``tf`` over which its control (the last
-#: interval's value held) is re-integrated: the accurate arrival on the surface lies after the
-#: grid's ``tf`` by the grid's integration error.
-DIRECT_MARGIN = 0.02
-
-
-def _fallback_direct(problem: Problem, direct: Any) -> tuple[_Answer | None, str]:
-    """The direct solution as an answer (``"fallback_direct"``), its control re-integrated
-    accurately by :func:`~acrobot_ocp.referee.verify_control` and its ``tf`` the verified
-    first arrival on the target; ``None`` and why when it does not reach the target.
-
-    Interval controls within ``1e-6 beta`` of a bound are set on it (a solver meets its bounds
-    to its tolerance) and equal neighbours merged; the control verified is the one returned.
-    For a scalar surface the last value is held ``DIRECT_MARGIN tf`` beyond the grid's
-    ``tf``; a vector target must be met at the grid's ``tf``.
-    """
-    if direct is None:
-        return None, "no direct solution to fall back on"
-    nx, beta = int(problem.model.nx), float(problem.beta)
-    try:
-        t = np.asarray(direct.t_nodes, dtype=float).reshape(-1)
-        u = np.clip(np.asarray(direct.u, dtype=float).reshape(-1), -beta, beta)
-        tf_d = float(direct.tf)
-        u[np.abs(u - beta) <= 1e-6 * beta] = beta
-        u[np.abs(u + beta) <= 1e-6 * beta] = -beta
-        keep = np.concatenate([[True], u[1:] != u[:-1]])  # the first interval of each arc
-        bounds, values = t[:-1][keep], u[keep]
-        scalar = terminal_constraint(problem.model, problem.eps)[1] == 1
-        horizon = tf_d * (1.0 + DIRECT_MARGIN) if scalar else tf_d
-        control = ExternalControl(
-            "arcs", np.append(bounds, horizon), values, source="the direct solution"
-        )
-    except (AttributeError, TypeError, ValueError) as exc:
-        return None, f"the direct solution is unusable ({' '.join(str(exc).split())})"
-    check = verify_control(problem, control)
-    if not check.verified:
-        return None, f"the direct solution re-integrated: {check.status}"
-    tf = float(check.tf_verified)
-    used = bounds < tf
-    controls = tuple(float(v) for v in values[used])
-    answer = _Answer(tf, controls, bounds[used][1:], np.full(nx, math.nan), np.zeros(0), None,
-                     "fallback_direct", False)  # fmt: skip
-    solver = getattr(direct, "status", "")
-    return answer, f"the direct grid's tf: {tf_d:.10g} s" + (f", {solver}" if solver else "")
-
-
 def _final_checks(
     problem: Problem,
-    a: _Answer,
-    p: _Polished,
+    a: Answer,
+    p: Polished,
     local: tuple[dict[str, Any], ...],
     settings: RefineOptions,
     checks: Executor,
@@ -557,8 +472,8 @@ def _final_checks(
 
 def _result(
     problem: Problem,
-    a: _Answer,
-    p: _Polished,
+    a: Answer,
+    p: Polished,
     starts: Starts,
     local: tuple[dict[str, Any], ...],
     pmp: PMPReport | None,

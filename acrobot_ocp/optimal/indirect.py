@@ -5,6 +5,12 @@ The unknowns are ``(lam(0), t_1..t_{m-1}, tf, nu)``; the residuals ``g(z(tf)) = 
 state-and-costate arc flows of :mod:`~acrobot_ocp.optimal.flow` and differentiated exactly by
 CasADi. :func:`costate_from_multiplier` gives the start: the costate integrated back from the
 switching-time solution's multiplier.
+
+:func:`shoot_indirect_ms` solves the same boundary-value problem by multiple shooting, for
+flows whose final state depends on ``lam(0)`` and the switch times too strongly for one flow
+(a long horizon, or an arrival at the upright equilibrium): the state and costate at the start
+of every segment of at most :data:`~acrobot_ocp.optimal.multiple_shooting.SEGMENT` s are
+unknowns too, tied by continuity conditions.
 """
 
 from __future__ import annotations
@@ -19,11 +25,12 @@ import numpy as np
 from ..caching import model_cache
 from ..dynamics import ControlAffineModel
 from ..problem import Problem
-from ..terminal import terminal_constraint
+from ..terminal import terminal_constraint, terminal_jacobian
 from .flow import H_FINE, STAGES, Floats, arc_flow, steps_for
+from .multiple_shooting import Layout, layout_for, node_states
 from .result import IndirectSolution, SwitchingTimeSolution
 
-__all__ = ["costate_from_multiplier", "shoot_indirect"]
+__all__ = ["costate_from_multiplier", "shoot_indirect", "shoot_indirect_ms"]
 
 
 @model_cache(maxsize=128)
@@ -168,6 +175,175 @@ def shoot_indirect(
         success=status == "converged",
         message=f"Newton {status} in {it} iteration(s): max |F| {history[0]:.1e} -> {resid:.1e}"
         f", cond(J) = {cond:.1e}",
+    )
+
+
+@model_cache(maxsize=128)
+def _ms_shooting_function(
+    model: ControlAffineModel, eps: float, layout: Layout, stages: int
+) -> tuple[ca.Function, ca.Function]:
+    """``(w, p) -> F`` and ``(w, p) -> dF/dw`` of the multiple-shooting indirect residuals.
+
+    ``w = (lam0, t_1..t_{m-1}, tf, nu, X)``, ``X`` the state and costate at the start of every
+    segment but the first (``2 nx`` per node, node by node); ``p = (z0, u_1..u_m)``.
+    """
+    nx = int(model.nx)
+    m = len(layout.segments)
+    g_fun, ng = terminal_constraint(model, eps)
+    b = ca.DM(np.asarray(model.b, dtype=float))
+    w = ca.MX.sym("w", nx + m + ng + 2 * nx * layout.n_nodes)
+    p = ca.MX.sym("p", nx + m)
+    lam0, times, nu = w[:nx], w[nx : nx + m], w[nx + m : nx + m + ng]
+    nodes = ca.reshape(w[nx + m + ng :], 2 * nx, layout.n_nodes)
+    x: Any = ca.vertcat(p[:nx], lam0)
+    t_prev: Any = 0
+    switching, defects = [], []
+    j = 0
+    for k, (n, steps) in enumerate(zip(layout.segments, layout.steps, strict=True)):
+        flow = arc_flow(model, steps, True, stages)
+        for _ in range(n):
+            end = flow(x, (times[k] - t_prev) / n, p[nx + k])
+            if j < layout.n_nodes:
+                defects.append(end - nodes[:, j])
+                x = nodes[:, j]
+            j += 1
+        if k < m - 1:
+            switching.append(ca.dot(b, end[nx:]))  # lam4 = 0 at the switch
+        t_prev = times[k]
+    zf, lamf = end[:nx], end[nx:]
+    zs = ca.MX.sym("zs", nx)
+    G = ca.Function("G", [zs], [ca.jacobian(g_fun(zs), zs)])
+    H_tf = ca.dot(lamf, model.casadi["f"](zf) + b * p[nx + m - 1])
+    F = ca.vertcat(g_fun(zf), lamf - ca.mtimes(G(zf).T, nu), *switching, H_tf + 1.0, *defects)
+    return (
+        ca.Function("shoot_ms", [w, p], [F]),
+        ca.Function("shoot_ms_jac", [w, p], [ca.jacobian(F, w)]),
+    )
+
+
+def _ms_costate_guess(
+    problem: Problem,
+    controls: tuple[float, ...],
+    durations: np.ndarray,
+    layout: Layout,
+    z_nodes: np.ndarray,
+    nu: np.ndarray,
+    stages: int,
+) -> np.ndarray:
+    """The costate at every segment start, ``(n_nodes + 1, nx)`` (``lam(0)`` first): from
+    ``lam(tf) = (dg/dz)^T nu`` back over one segment at a time, each from the state at its end
+    (the next node), so that no backward flow of the state runs longer than a segment."""
+    model = problem.model
+    nx = int(model.nx)
+    starts = np.vstack([np.asarray(problem.z0, dtype=float), z_nodes])
+    seg = [(k, float(durations[k]) / n, steps)
+           for k, (n, steps) in enumerate(zip(layout.segments, layout.steps, strict=True))
+           for _ in range(n)]  # fmt: skip
+    k_last, h_last, steps_last = seg[-1]
+    zf = np.array(
+        arc_flow(model, steps_last, False, stages)(starts[-1], h_last, controls[k_last])
+    ).reshape(-1)
+    _, G = terminal_jacobian(model, problem.eps, zf)
+    lam = G.T @ np.asarray(nu, dtype=float)
+    ends = [*starts[1:], zf]
+    out = np.zeros((len(seg), nx))
+    for i in range(len(seg) - 1, -1, -1):
+        k, h, steps = seg[i]
+        x = arc_flow(model, steps, True, stages)(np.concatenate([ends[i], lam]), -h, controls[k])
+        lam = np.array(x).reshape(-1)[nx:]
+        out[i] = lam
+    return out
+
+
+def shoot_indirect_ms(
+    problem: Problem,
+    arc_controls: Floats,
+    switch_times: Floats,
+    tf: float,
+    nu: Floats,
+    *,
+    nodes: tuple[np.ndarray, np.ndarray] | None = None,
+    h_max: float = H_FINE,
+    stages: int = STAGES,
+    tol: float = 1e-12,
+    floor: float = 1e-9,
+    max_iter: int = 30,
+) -> IndirectSolution:
+    """Newton's method on the Pontryagin boundary-value problem by multiple shooting.
+
+    Parameters
+    ----------
+    problem : Problem
+    arc_controls : sequence of float, length m
+    switch_times, tf : initial guesses, s.
+    nu : array_like, shape (ng,)
+        Initial guess of the terminal multiplier (a switching-time solution's).
+    nodes : (times, states), optional
+        States known near the trajectory, ``(k,)`` and ``(k, nx)`` (a multiple-shooting
+        switching-time solution's nodes): the node states' guess restarts from them.
+    h_max, stages, tol, floor, max_iter
+        As for :func:`shoot_indirect`.
+
+    Notes
+    -----
+    Each arc is cut into segments of at most
+    :data:`~acrobot_ocp.optimal.multiple_shooting.SEGMENT` s
+    (:func:`~acrobot_ocp.optimal.multiple_shooting.layout_for`). The unknowns are those of
+    :func:`shoot_indirect` and the state and costate ``X_j`` at the start of every segment
+    but the first; the residuals are those of :func:`shoot_indirect` and the continuity
+    ``x_j(h_j) - X_{j+1} = 0`` (as many). The guess of the node states is the flow of the
+    arcs restarted at ``nodes``; that of the costates comes back from ``lam(tf)`` one segment
+    at a time (:func:`_ms_costate_guess`). Where one flow amplifies round-off in ``lam(0)``
+    by ``cond(J)`` above 1e9, each segment's flow amplifies it only over its own length.
+    """
+    controls = tuple(math.copysign(float(problem.beta), float(u)) for u in arc_controls)
+    m = len(controls)
+    times = np.append(np.asarray(switch_times, dtype=float), float(tf))
+    if times.size != m:
+        raise ValueError(f"{m} arcs need {m - 1} switch times, got {times.size - 1}")
+    nx = int(problem.model.nx)
+    durations = np.diff(np.concatenate([[0.0], times]))
+    layout = layout_for(durations, h_max)
+    z_nodes = node_states(problem, controls, durations, layout, stages, nodes)
+    nu = np.asarray(nu, dtype=float).reshape(-1)
+    lam_nodes = _ms_costate_guess(problem, controls, durations, layout, z_nodes, nu, stages)
+    fn_F, fn_J = _ms_shooting_function(problem.model, float(problem.eps), layout, stages)
+    p = np.concatenate([np.asarray(problem.z0, dtype=float), controls])
+    X = np.hstack([z_nodes, lam_nodes[1:]]).reshape(-1)
+    w = np.concatenate([lam_nodes[0], times, nu, X])
+
+    def evaluate_F(w: np.ndarray) -> np.ndarray:
+        return np.array(fn_F(w, p)).reshape(-1)
+
+    def evaluate_J(w: np.ndarray) -> np.ndarray:
+        return np.array(fn_J(w, p))
+
+    def valid(w: np.ndarray) -> bool:
+        return bool(np.all(np.diff(np.concatenate([[0.0], w[nx : nx + m]])) > 0.0))
+
+    w, history, status, it, J = _damped_newton(
+        evaluate_F, evaluate_J, valid, w, tol=tol, floor=floor, max_iter=max_iter
+    )
+    try:
+        cond = float(np.linalg.cond(J))
+    except np.linalg.LinAlgError:
+        cond = math.inf
+    return IndirectSolution(
+        arc_controls=controls,
+        lam0=w[:nx].copy(),
+        switch_times=w[nx : nx + m - 1].copy(),
+        tf=float(w[nx + m - 1]),
+        nu=w[nx + m : nx + m + nu.size].copy(),
+        residual=history[-1],
+        residual_history=tuple(history),
+        iterations=it,
+        jacobian_cond=cond,
+        steps=tuple(layout.steps),
+        status=status,
+        success=status == "converged",
+        message=f"multiple-shooting Newton {status} in {it} iteration(s) over "
+        f"{sum(layout.segments)} segments: max |F| {history[0]:.1e} -> {history[-1]:.1e}, "
+        f"cond(J) = {cond:.1e}",
     )
 
 

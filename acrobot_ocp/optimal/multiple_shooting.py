@@ -40,6 +40,7 @@ __all__ = [
     "Layout",
     "layout_for",
     "ms_halved_step_change",
+    "ms_reduced_hessian",
     "node_states",
     "node_times",
     "solve_in_box_ms",
@@ -124,11 +125,11 @@ def node_states(
     return np.array(out[:-1]).reshape(-1, int(problem.model.nx))
 
 
-@model_cache(maxsize=128)
-def _ms_solver(
-    model: ControlAffineModel, eps: float, layout: Layout, stages: int, ipopt: tuple
-) -> ca.Function:
-    """IPOPT on ``min sum d`` over ``x = (d, S)``: continuity at the nodes and ``g = 0``."""
+def _ms_graph(
+    model: ControlAffineModel, eps: float, layout: Layout, stages: int
+) -> tuple[ca.MX, ca.MX, ca.MX, ca.MX]:
+    """``x = (d, S)``, ``p = (z0, u)``, the objective ``sum d`` and the constraints:
+    continuity at the nodes, then ``g = 0``."""
     nx = int(model.nx)
     m = len(layout.segments)
     g_fun, _ = terminal_constraint(model, eps)
@@ -148,9 +149,82 @@ def _ms_solver(
             else:
                 cons.append(g_fun(end))
             j += 1
-    nlp = {"x": ca.vertcat(d, ca.vec(S)), "p": p, "f": ca.sum1(d), "g": ca.vertcat(*cons)}
+    return ca.vertcat(d, ca.vec(S)), p, ca.sum1(d), ca.vertcat(*cons)
+
+
+@model_cache(maxsize=128)
+def _ms_solver(
+    model: ControlAffineModel, eps: float, layout: Layout, stages: int, ipopt: tuple
+) -> ca.Function:
+    """IPOPT on ``min sum d`` over ``x = (d, S)``: continuity at the nodes and ``g = 0``."""
+    x, p, f, g = _ms_graph(model, eps, layout, stages)
+    nlp = {"x": x, "p": p, "f": f, "g": g}
     opts: dict[str, Any] = {"ipopt": dict(ipopt), "print_time": False, "show_eval_warnings": False}
     return ca.nlpsol("sto_ms", "ipopt", nlp, opts)
+
+
+@model_cache(maxsize=64)
+def _ms_lagrangian(
+    model: ControlAffineModel, eps: float, layout: Layout, stages: int
+) -> ca.Function:
+    """``(x, p, mu) -> (dc/dx, d^2 (mu^T c)/dx^2)`` of the multiple-shooting problem."""
+    x, p, _, c = _ms_graph(model, eps, layout, stages)
+    mu = ca.MX.sym("mu", c.size1())
+    hess = ca.hessian(ca.dot(mu, c), x)[0]
+    return ca.Function("ms_lagrangian", [x, p, mu], [ca.jacobian(c, x), hess])
+
+
+def ms_reduced_hessian(
+    problem: Problem,
+    controls: Floats,
+    durations: Floats,
+    states: np.ndarray,
+    layout: Layout,
+    stages: int = STAGES,
+) -> tuple[np.ndarray, float, int, int]:
+    """The Hessian of the Lagrangian of the multiple-shooting problem on the tangent space of
+    its constraints: its eigenvalues, the largest ``|eigenvalue|`` of the full Hessian, the
+    rank of the constraint Jacobian and the tangent dimension.
+
+    Parameters
+    ----------
+    problem : Problem
+    controls, durations : sequence of float, length m
+        The structure and its optimal durations, s.
+    states : numpy.ndarray, shape (layout.n_nodes, nx)
+        The node states at that optimum.
+    layout : Layout
+    stages : int
+
+    Notes
+    -----
+    The node states and the continuity constraints eliminate to the switching-time problem,
+    so the two reduced Hessians have the same inertia. Over a long horizon the single flow's
+    Hessian in the durations alone spans 15 orders of magnitude (its largest eigenvalue grows
+    with the flow's sensitivity), and the sign of its small eigenvalues is lost; each block
+    of this one spans one segment. The multipliers ``mu`` solve ``J^T mu = -grad (sum d)`` in
+    the least-squares sense (exactly at a KKT point).
+    """
+    nx = int(problem.model.nx)
+    d = np.asarray(durations, dtype=float)
+    x = np.concatenate([d, np.asarray(states, dtype=float).reshape(-1)])
+    p = np.concatenate([np.asarray(problem.z0, dtype=float), np.asarray(controls, dtype=float)])
+    fn = _ms_lagrangian(problem.model, float(problem.eps), layout, stages)
+    J = np.array(fn(x, p, np.zeros(layout.n_nodes * nx + _n_terminal(problem)))[0])
+    grad = np.concatenate([np.ones(d.size), np.zeros(x.size - d.size)])
+    mu = np.linalg.lstsq(J.T, -grad, rcond=None)[0]
+    H = np.array(fn(x, p, mu)[1])
+    _, sv, vt = np.linalg.svd(J)
+    rank = int(np.sum(sv > 1e-10 * max(sv.max(initial=0.0), 1.0)))
+    Z = vt[rank:].T
+    reduced = Z.T @ H @ Z
+    eig = np.linalg.eigvalsh(0.5 * (reduced + reduced.T)) if reduced.size else np.zeros(0)
+    scale = max(float(np.max(np.abs(np.linalg.eigvalsh(0.5 * (H + H.T))))), 1e-300)
+    return eig, scale, rank, int(Z.shape[1])
+
+
+def _n_terminal(problem: Problem) -> int:
+    return terminal_constraint(problem.model, problem.eps)[1]
 
 
 def solve_in_box_ms(

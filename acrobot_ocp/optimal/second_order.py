@@ -15,6 +15,7 @@ import numpy as np
 
 from ..problem import Problem
 from .flow import H_FINE, STAGES, Floats, arc_flow, steps_for, sto_gradient, sto_hessian
+from .multiple_shooting import Layout, ms_reduced_hessian
 from .result import OptimalTrajectory, SwitchingTimeSolution
 
 __all__ = ["dense_trajectory", "second_order_check"]
@@ -79,6 +80,7 @@ def second_order_check(
     h_hessian: float | None = None,
     eig_tol: float = 1e-9,
     hessian: np.ndarray | None = None,
+    ms_nodes: tuple[Layout, np.ndarray] | None = None,
 ) -> dict[str, Any]:
     """Sufficient second-order conditions of a bang-bang extremal.
 
@@ -97,6 +99,11 @@ def second_order_check(
     hessian : numpy.ndarray, shape (m, m), optional
         That Hessian of the Lagrangian (on the grid ``h_hessian`` selects), when already
         computed.
+    ms_nodes : (Layout, numpy.ndarray), optional
+        A segment layout and the node states of the optimum, ``(n_nodes, nx)``: the reduced
+        Hessian is then that of the multiple-shooting problem
+        (:func:`~acrobot_ocp.optimal.multiple_shooting.ms_reduced_hessian`), for a horizon
+        over which the durations' Hessian loses its small eigenvalues to round-off.
 
     Returns
     -------
@@ -120,7 +127,15 @@ def second_order_check(
     terminal constraints as arcs (the double integrator's two arcs to ``z = 0``); (ii) is then
     empty and holds.
     """
-    hessian_part = _reduced_hessian(problem, sto, stages, h_hessian, hessian)
+    if ms_nodes is None:
+        hessian_part = _reduced_hessian(problem, sto, stages, h_hessian, hessian)
+    else:
+        eig, scale, rank, dim = ms_reduced_hessian(
+            problem, sto.arc_controls, sto.durations, ms_nodes[1], ms_nodes[0], stages
+        )
+        min_eig = float(eig.min()) if eig.size else math.nan
+        hessian_part = {"eig": eig, "min_eig": min_eig, "scale": scale, "rank": rank,
+                        "tangent_dim": dim}  # fmt: skip
     eig, min_eig, scale = hessian_part["eig"], hessian_part["min_eig"], hessian_part["scale"]
     bang = _strict_bang_bang(problem, sto, traj)
     sign_ok, sdot_ok = bang["sign_ok"], bang["sdot_ok"]
