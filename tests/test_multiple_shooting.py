@@ -108,3 +108,81 @@ def test_halved_steps_of_a_multiple_shooting_answer_move_tf_as_single_shooting_s
     single = abs(halved.tf - multiple.tf)
     assert change > 1e-6
     assert abs(change - single) <= 5e-3 * single
+
+
+@pytest.fixture(scope="module")
+def case2_optimum():
+    """Table I case 2's switching-time optimum (single shooting, 4.41 s) and its costate."""
+    from acrobot_ocp.optimal import costate_from_multiplier
+
+    problem = load_problem("table1_case2.toml")
+    fb = structure_from_trajectory(simulate(problem))
+    sto = solve_switching_times(problem, fb.arc_controls, fb.durations, ms_horizon=math.inf)
+    assert sto.status == "converged", sto.message
+    return problem, sto, costate_from_multiplier(problem, sto)[0]
+
+
+def test_indirect_by_multiple_shooting_agrees_with_one_flow(case2_optimum):
+    """Where one flow resolves the residuals, the multiple-shooting Newton (segments of at
+    most 0.5 s, state and costate at each node) finds the same extremal: tf, switch times,
+    lam(0) and nu."""
+    from acrobot_ocp.optimal import shoot_indirect, shoot_indirect_ms
+
+    problem, sto, lam0 = case2_optimum
+    one = shoot_indirect(
+        problem, sto.arc_controls, sto.switch_times, sto.tf, lam0, sto.nu, steps=sto.steps
+    )
+    ms = shoot_indirect_ms(problem, sto.arc_controls, sto.switch_times, sto.tf, sto.nu)
+    assert one.success and ms.success, (one.message, ms.message)
+    assert ms.residual <= 1e-9
+    assert abs(ms.tf - one.tf) <= 1e-9
+    assert np.max(np.abs(ms.switch_times - one.switch_times)) <= 1e-8
+    assert np.allclose(ms.lam0, one.lam0, rtol=1e-6, atol=1e-8)
+    assert np.allclose(ms.nu, one.nu, rtol=1e-6)
+    assert "segments" in ms.message
+
+
+def test_reduced_hessian_by_multiple_shooting_has_the_inertia_of_the_durations_one(
+    case2_optimum,
+):
+    """The node states and continuity constraints eliminate to the switching-time problem,
+    so both reduced Hessians are positive definite at the optimum and have the tangent
+    dimension of ``g = 0`` (arcs minus one)."""
+    from acrobot_ocp.optimal import dense_trajectory, second_order_check
+    from acrobot_ocp.optimal.multiple_shooting import ms_reduced_hessian
+
+    problem, sto, lam0 = case2_optimum
+    layout = layout_for(sto.durations, sto.h_max)
+    states = node_states(problem, sto.arc_controls, sto.durations, layout, STAGES)
+    eig, scale, rank, dim = ms_reduced_hessian(
+        problem, sto.arc_controls, sto.durations, states, layout
+    )
+    m = len(sto.arc_controls)
+    assert dim == m - 1 and rank == layout.n_nodes * 4 + 1
+    assert eig.size == m - 1 and eig.min() > 1e-9 * scale
+    traj = dense_trajectory(problem, sto.arc_controls, sto.durations, lam0)
+    single = second_order_check(problem, sto, traj)
+    multiple = second_order_check(problem, sto, traj, ms_nodes=(layout, states))
+    assert single["verdict"] == multiple["verdict"] == "strict_local_minimum"
+    assert single["tangent_dim"] == multiple["tangent_dim"] == m - 1
+
+
+def test_switching_times_from_the_energy_law_stay_on_the_target():
+    """Weak-map point 2 (``beta = 2``, 8.5 s, 9 arcs): the energy law's arcs are on the
+    target, and the solve from them must end on it and faster. With IPOPT's default ceiling
+    on the constraint violation (``theta_max_fact = 1e4``) its first step went to ``|g| = 44``
+    and no solve came back; the ceiling at 1 keeps the iterates near the target."""
+    from acrobot_ocp import load_model, make_acrobot
+
+    z0 = (3.3343360215549454, 0.1894902668016345, -0.31118648441428665, -0.9103236486191624)
+    problem = Problem(make_acrobot(load_model("banavar_mahindrakar")), np.array(z0), beta=2.0)
+    trajectory = simulate(problem)
+    fb = structure_from_trajectory(trajectory, problem)
+    assert fb.tf == pytest.approx(8.499030656, abs=1e-6) and len(fb.arc_controls) == 9
+    anchors = (np.asarray(trajectory.t)[1:], np.asarray(trajectory.z)[1:])
+    sto = solve_switching_times(
+        problem, fb.arc_controls, fb.durations, ms_horizon=0.0, anchors=anchors
+    )
+    assert sto.success, sto.message
+    assert sto.terminal_residual <= 1e-9
+    assert sto.tf < fb.tf - 1e-3
