@@ -69,11 +69,15 @@ def ipopt_options(tol: float, max_iter: int, max_cpu: float, *, warm: bool = Fal
         # Start near the warm start and stay there: a small monotone barrier (the
         # adaptive rule and mu_init = 0.1 first push the iterate far into the interior,
         # where the long-horizon shooting blows up) and controls allowed to start on
-        # their bounds.
+        # their bounds. The filter's ceiling on the violation is a hundredth of the
+        # switching-time problems' (see _common): the transcription sums the defects of
+        # hundreds of intervals, and from the optimum of an 18.7 s swing-up the ceiling 1
+        # let IPOPT trade them for a horizon 0.7 s shorter and never come back.
         mu_strategy="monotone",
         mu_init=1e-4,
         bound_push=1e-6,
         bound_frac=1e-6,
+        theta_max_fact=1e-2,
     )
     if warm:
         # Keep the previous point (multipliers included) and start with a barrier as small

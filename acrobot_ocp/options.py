@@ -376,6 +376,11 @@ class DirectOptions(_Options):
         Upper bound on the final time, s; > 0 and finite. ``None``: the warm start's final time.
     max_iter : int
         IPOPT iteration cap per attempt; >= 1.
+    intervals_per_arc : int
+        A warm start with more bang arcs than ``N / intervals_per_arc`` is solved on this many
+        intervals per arc (long swing-ups); >= 0, 0 keeps ``N``.
+    iterations_per_arc : int
+        The IPOPT iteration cap of such a warm start is at least this many per arc; >= 1.
     tol : float
         IPOPT tolerance (``tol`` and ``constr_viol_tol``); > 0.
     warm_start : {"feedback", "constant"}
@@ -393,6 +398,8 @@ class DirectOptions(_Options):
     integrator: str = _option("rk4", Rule("choice", choices=("rk4", "cvodes"), fold=True))
     tf_max: float | None = _option(None, Rule("float", low=0.0, strict=True, optional=True))
     max_iter: int = _option(200, Rule("int", low=1))
+    intervals_per_arc: int = _option(10, Rule("int", low=0))
+    iterations_per_arc: int = _option(50, Rule("int", low=1))
     tol: float = _option(1e-10, _POSITIVE)
     warm_start: str = _option("feedback", Rule("choice", choices=("feedback", "constant")))
     fallback: bool = _option(True, Rule("bool"))

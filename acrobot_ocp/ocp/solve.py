@@ -49,6 +49,40 @@ def _sized_for(method: Method, problem: Problem, guess: Any, opts: DirectOptions
     return method if substeps == method.substeps else replace(method, substeps=substeps)
 
 
+def bang_arcs(guess: Any, problem: Problem, N: int) -> int:
+    """The number of bang arcs of a warm start: its switch times where it has them (a
+    feedback or an optimal trajectory), else the sign changes of its control on ``N``
+    intervals."""
+    switches = getattr(guess, "switch_times", None)
+    if switches is not None:
+        return int(np.size(switches)) + 1
+    u = np.sign(np.asarray(guess_from(guess, problem, N).u, dtype=float))
+    u = u[u != 0.0]
+    return 1 + int(np.count_nonzero(u[1:] != u[:-1]))
+
+
+def _grid_for(problem: Problem, guess: Any, opts: DirectOptions) -> DirectOptions:
+    """``opts`` with ``N`` and ``max_iter`` raised for a warm start of many arcs.
+
+    A warm start with more bang arcs than ``N / intervals_per_arc`` gets ``intervals_per_arc``
+    intervals per arc and at least ``iterations_per_arc`` IPOPT iterations per arc; any other
+    keeps ``N`` and ``max_iter``. The grid puts every switch on an interval boundary, so a
+    coarse grid's best time lies above the exact optimum by about the number of switches times
+    the interval; on a 18.8 s swing-up with 18 arcs, N = 100 leaves no grid trajectory faster
+    than the energy law (``tf_max``).
+    """
+    if opts.intervals_per_arc == 0 or guess is None:
+        return opts
+    arcs = bang_arcs(guess, problem, opts.N)
+    if arcs * opts.intervals_per_arc <= opts.N:
+        return opts
+    return replace(
+        opts,
+        N=arcs * opts.intervals_per_arc,
+        max_iter=max(opts.max_iter, arcs * opts.iterations_per_arc),
+    )
+
+
 def _warm_start(problem: Problem, guess: Any, opts: DirectOptions) -> tuple[Any, float]:
     """The warm-start source (the feedback trajectory by default) and the bound ``tf_max``.
 
@@ -254,6 +288,7 @@ def solve_min_time(
         problem, method, N=N, tf_max=tf_max, tol=tol, max_iter=max_iter, fallback=fallback
     )
     guess, tf_max_v = _warm_start(problem, guess, opts)
+    opts = _grid_for(problem, guess, opts)
     if method is None:  # an explicit method is the caller's own choice
         method_v = _sized_for(method_v, problem, guess, opts)
     eps_key = None if terminal_in_eps(problem.model) else problem.eps
