@@ -45,7 +45,9 @@ def _common(tol: float, max_iter: int) -> dict[str, Any]:
     }
 
 
-def ipopt_options(tol: float, max_iter: int, max_cpu: float, *, warm: bool = False) -> IpoptOptions:
+def ipopt_options(
+    tol: float, max_iter: int, max_cpu: float, *, warm: bool = False, ceiling: float = 1.0
+) -> IpoptOptions:
     """IPOPT options of the direct transcription: a cold start or a warm primal-dual start.
 
     Parameters
@@ -59,6 +61,12 @@ def ipopt_options(tol: float, max_iter: int, max_cpu: float, *, warm: bool = Fal
         low-priority child or on a loaded machine, ends as it would on an idle one).
     warm : bool
         Continue from a converged primal-dual point of a neighbouring problem.
+    ceiling : float
+        IPOPT's ``theta_max_fact``, the filter's ceiling on the constraint violation (see
+        :func:`_common`). A warm start of many arcs (a long swing-up, see
+        :func:`acrobot_ocp.ocp.solve_min_time`) needs ``1e-2``: with 1 all ten attempts from
+        the energy law's 18.8 s, 18-arc trajectory ran to their iteration cap. A short one
+        needs 1: with ``1e-2`` Table I case 1's solve from the energy law failed.
     """
     opts = _common(tol, max_iter)
     opts.update(
@@ -69,15 +77,12 @@ def ipopt_options(tol: float, max_iter: int, max_cpu: float, *, warm: bool = Fal
         # Start near the warm start and stay there: a small monotone barrier (the
         # adaptive rule and mu_init = 0.1 first push the iterate far into the interior,
         # where the long-horizon shooting blows up) and controls allowed to start on
-        # their bounds. The filter's ceiling on the violation is a hundredth of the
-        # switching-time problems' (see _common): the transcription sums the defects of
-        # hundreds of intervals, and from the optimum of an 18.7 s swing-up the ceiling 1
-        # let IPOPT trade them for a horizon 0.7 s shorter and never come back.
+        # their bounds.
         mu_strategy="monotone",
         mu_init=1e-4,
         bound_push=1e-6,
         bound_frac=1e-6,
-        theta_max_fact=1e-2,
+        theta_max_fact=ceiling,
     )
     if warm:
         # Keep the previous point (multipliers included) and start with a barrier as small

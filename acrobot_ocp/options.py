@@ -377,10 +377,10 @@ class DirectOptions(_Options):
     max_iter : int
         IPOPT iteration cap per attempt; >= 1.
     intervals_per_arc : int
-        A warm start with more bang arcs than ``N / intervals_per_arc`` is solved on this many
-        intervals per arc (long swing-ups); >= 0, 0 keeps ``N``.
+        A warm start of more than 10 bang arcs (a long swing-up) is solved on at least this
+        many intervals per arc; >= 0, 0 keeps ``N``.
     iterations_per_arc : int
-        The IPOPT iteration cap of such a warm start is at least this many per arc; >= 1.
+        The IPOPT iteration cap of a long swing-up is at least this many per arc; >= 1.
     tol : float
         IPOPT tolerance (``tol`` and ``constr_viol_tol``); > 0.
     warm_start : {"feedback", "constant"}

@@ -434,3 +434,50 @@ def test_the_direct_solve_sizes_only_its_default_integrator() -> None:
     # A warm start with a non-finite state is left to IPOPT to fail on, not refused here.
     broken = type(on_grid)(on_grid.tf, np.where(np.arange(4) == 2, np.nan, on_grid.z), on_grid.u)
     assert _sized_for(method, problem, broken, opts) == method
+
+
+def test_a_long_swing_up_gets_a_finer_grid_and_more_iterations() -> None:
+    """A warm start of more than 10 bang arcs gets 10 intervals and 50 IPOPT iterations per
+    arc (as the ``[direct]`` options say) and the smaller ceiling; Table I keeps its options,
+    and ``intervals_per_arc = 0`` keeps ``N``. The arcs are counted from the switch times of a
+    trajectory and from the sign changes of a grid's control alike."""
+    from acrobot_ocp import load_problem
+    from acrobot_ocp.dynamics import make_acrobot
+    from acrobot_ocp.ocp.solve import LONG_CEILING, MANY_ARCS, _grid_for, _options, bang_arcs
+    from acrobot_ocp.ocp.warmstart import guess_from
+    from acrobot_ocp.simulate import simulate
+
+    assert LONG_CEILING < 1.0
+    table1 = load_problem("table1_case1.toml")
+    opts, _ = _options(table1, None)
+    feedback = simulate(table1)
+    assert bang_arcs(feedback, table1, opts.N) == 7 <= MANY_ARCS
+    assert _grid_for(table1, feedback, opts) == (opts, False)
+    weak = Problem(make_acrobot(), np.array(WEAK_Z0), beta=1.0, eps=0.1)
+    opts, _ = _options(weak, None)
+    feedback = simulate(weak).energy_phase()
+    arcs = len(feedback.switch_times) + 1
+    assert arcs == 18
+    assert bang_arcs(guess_from(feedback, weak, 400), weak, 400) == arcs
+    long, is_long = _grid_for(weak, feedback, opts)
+    assert is_long and long.N == 10 * arcs and long.max_iter == 50 * arcs
+    fixed = weak.replace(settings={"direct": {"intervals_per_arc": 0, "N": 120}})
+    kept, is_long = _grid_for(weak, feedback, fixed.options("direct"))
+    assert is_long and kept.N == 120 and kept.max_iter == 50 * arcs
+
+
+@pytest.mark.heavy
+def test_a_long_swing_up_converges_from_the_energy_law() -> None:
+    """Weak-map point 0 (``beta = 1``, the energy law 18.8 s with 18 arcs): on 100 intervals
+    no grid trajectory beats the energy law; on 180, with the smaller ceiling, the solve from
+    the energy law converges, faster than it and above the optimum (18.7054345730 s)."""
+    from acrobot_ocp.dynamics import make_acrobot
+    from acrobot_ocp.simulate import simulate
+
+    problem = Problem(make_acrobot(), np.array(WEAK_Z0), beta=1.0, eps=0.1)
+    feedback = simulate(problem)
+    r = solve_min_time(problem, guess=feedback)
+    assert r.success, r.message
+    assert r.N == 180
+    assert 18.7054345730 < r.tf < feedback.tf
+    assert r.stats["max_defect"] < 1e-8 and abs(problem.S(r.z_nodes[-1])) < 1e-8

@@ -61,26 +61,34 @@ def bang_arcs(guess: Any, problem: Problem, N: int) -> int:
     return 1 + int(np.count_nonzero(u[1:] != u[:-1]))
 
 
-def _grid_for(problem: Problem, guess: Any, opts: DirectOptions) -> DirectOptions:
-    """``opts`` with ``N`` and ``max_iter`` raised for a warm start of many arcs.
+#: A warm start with more bang arcs than this is a long swing-up to the direct solve.
+MANY_ARCS = 10
+#: IPOPT's ceiling on the constraint violation for a long swing-up (see
+#: :func:`~acrobot_ocp.ipopt.ipopt_options`).
+LONG_CEILING = 1e-2
 
-    A warm start with more bang arcs than ``N / intervals_per_arc`` gets ``intervals_per_arc``
-    intervals per arc and at least ``iterations_per_arc`` IPOPT iterations per arc; any other
-    keeps ``N`` and ``max_iter``. The grid puts every switch on an interval boundary, so a
-    coarse grid's best time lies above the exact optimum by about the number of switches times
-    the interval; on a 18.8 s swing-up with 18 arcs, N = 100 leaves no grid trajectory faster
-    than the energy law (``tf_max``).
+
+def _grid_for(problem: Problem, guess: Any, opts: DirectOptions) -> tuple[DirectOptions, bool]:
+    """``opts`` for a warm start of more than :data:`MANY_ARCS` bang arcs (a long swing-up),
+    and whether it is one.
+
+    A long swing-up gets at least ``intervals_per_arc`` intervals and ``iterations_per_arc``
+    IPOPT iterations per arc (and :data:`LONG_CEILING`); any other keeps ``N`` and
+    ``max_iter``. The grid puts every switch on an interval boundary, so a coarse grid's best
+    time lies above the exact optimum by about the number of switches times the interval: on
+    an 18.8 s swing-up with 18 arcs, N = 100 leaves no grid trajectory faster than the energy
+    law (``tf_max``).
     """
-    if opts.intervals_per_arc == 0 or guess is None:
-        return opts
+    if guess is None:
+        return opts, False
     arcs = bang_arcs(guess, problem, opts.N)
-    if arcs * opts.intervals_per_arc <= opts.N:
-        return opts
+    if arcs <= MANY_ARCS:
+        return opts, False
     return replace(
         opts,
-        N=arcs * opts.intervals_per_arc,
+        N=max(opts.N, arcs * opts.intervals_per_arc),
         max_iter=max(opts.max_iter, arcs * opts.iterations_per_arc),
-    )
+    ), True
 
 
 def _warm_start(problem: Problem, guess: Any, opts: DirectOptions) -> tuple[Any, float]:
@@ -288,15 +296,16 @@ def solve_min_time(
         problem, method, N=N, tf_max=tf_max, tol=tol, max_iter=max_iter, fallback=fallback
     )
     guess, tf_max_v = _warm_start(problem, guess, opts)
-    opts = _grid_for(problem, guess, opts)
+    opts, long = _grid_for(problem, guess, opts)
     if method is None:  # an explicit method is the caller's own choice
         method_v = _sized_for(method_v, problem, guess, opts)
     eps_key = None if terminal_in_eps(problem.model) else problem.eps
     start = time.perf_counter()
+    ceiling = LONG_CEILING if long else 1.0
     session = Session(
         problem, opts.N, method_v, tf_max_v, guess,
-        ipopt_options(opts.tol, opts.max_iter, _MAX_CPU),
-        ipopt_options(opts.tol, opts.max_iter, _MAX_CPU, warm=True),
+        ipopt_options(opts.tol, opts.max_iter, _MAX_CPU, ceiling=ceiling),
+        ipopt_options(opts.tol, opts.max_iter, _MAX_CPU, warm=True, ceiling=ceiling),
         eps_key, feas_tol, executor_for(default_processes() if processes is None else processes),
     )  # fmt: skip
     accepted = _run_chain(session, strategies, opts.fallback)
