@@ -128,3 +128,27 @@ def test_table1_case3_upright_is_polished_by_multiple_shooting():
     assert opt.tf_doubling_change <= 1e-9
     assert np.max(np.abs(problem.S(man.end_state))) <= 1e-8
     assert man.time_to_balance is not None and man.time_to_balance >= man.tf
+
+
+@pytest.mark.heavy
+def test_table1_case2_to_the_catch_set_ends_optimal():
+    """Table I case 2 to the catch set (a disc 1.2e-3 thick across the angles): a shift of one
+    switch moves the final state 600 to 5500 times as much, and the single-shooting switching
+    times found no solution (``failed``). Shot multiply, the chain ends at a strict local
+    minimum below the direct time, with the multiple-shooting indirect residual below 1e-9,
+    on the boundary ``V = rho``, and the LQR balances from there. (The independent PMP check's
+    single flow does not resolve this trajectory to 1e-8: see the README.)"""
+    from acrobot_ocp import simulate
+    from acrobot_ocp.manoeuvre import optimal_manoeuvre
+
+    problem = _balance_case("balance_table1_case2").replace(target="catch")
+    guess = simulate(problem.replace(target="energy"), balance=False)
+    man = optimal_manoeuvre(problem, guess, processes=1)
+    opt = man.optimal
+    assert man.status == "optimal", man.to_dict()["message"]
+    assert opt.second_order["verdict"] == "strict_local_minimum"
+    assert opt.indirect is not None and opt.indirect.residual <= 1e-9
+    assert opt.tf < man.direct.tf
+    assert opt.tf <= 5.3200717394 + 1e-9
+    assert abs(float(np.atleast_1d(problem.S(man.end_state))[0])) <= 1e-8
+    assert man.time_to_balance is not None and man.time_to_balance > man.tf
