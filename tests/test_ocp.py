@@ -443,7 +443,7 @@ def test_a_long_swing_up_gets_a_finer_grid_and_more_iterations() -> None:
     trajectory and from the sign changes of a grid's control alike."""
     from acrobot_ocp import load_problem
     from acrobot_ocp.dynamics import make_acrobot
-    from acrobot_ocp.ocp.solve import LONG_CEILING, MANY_ARCS, _grid_for, _options, bang_arcs
+    from acrobot_ocp.ocp.solve import LONG_CEILING, MANY_ARCS, _bang_arcs, _grid_for, _options
     from acrobot_ocp.ocp.warmstart import guess_from
     from acrobot_ocp.simulate import simulate
 
@@ -451,14 +451,14 @@ def test_a_long_swing_up_gets_a_finer_grid_and_more_iterations() -> None:
     table1 = load_problem("table1_case1.toml")
     opts, _ = _options(table1, None)
     feedback = simulate(table1)
-    assert bang_arcs(feedback, table1, opts.N) == 7 <= MANY_ARCS
+    assert _bang_arcs(feedback, table1, opts.N) == 7 <= MANY_ARCS
     assert _grid_for(table1, feedback, opts) == (opts, False)
     weak = Problem(make_acrobot(), np.array(WEAK_Z0), beta=1.0, eps=0.1)
     opts, _ = _options(weak, None)
     feedback = simulate(weak).energy_phase()
     arcs = len(feedback.switch_times) + 1
     assert arcs == 18
-    assert bang_arcs(guess_from(feedback, weak, 400), weak, 400) == arcs
+    assert _bang_arcs(guess_from(feedback, weak, 400), weak, 400) == arcs
     long, is_long = _grid_for(weak, feedback, opts)
     assert is_long and long.N == 10 * arcs and long.max_iter == 50 * arcs
     fixed = weak.replace(settings={"direct": {"intervals_per_arc": 0, "N": 120}})

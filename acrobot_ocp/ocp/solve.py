@@ -49,7 +49,7 @@ def _sized_for(method: Method, problem: Problem, guess: Any, opts: DirectOptions
     return method if substeps == method.substeps else replace(method, substeps=substeps)
 
 
-def bang_arcs(guess: Any, problem: Problem, N: int) -> int:
+def _bang_arcs(guess: Any, problem: Problem, N: int) -> int:
     """The number of bang arcs of a warm start: its switch times where it has them (a
     feedback or an optimal trajectory), else the sign changes of its control on ``N``
     intervals."""
@@ -81,7 +81,7 @@ def _grid_for(problem: Problem, guess: Any, opts: DirectOptions) -> tuple[Direct
     """
     if guess is None:
         return opts, False
-    arcs = bang_arcs(guess, problem, opts.N)
+    arcs = _bang_arcs(guess, problem, opts.N)
     if arcs <= MANY_ARCS:
         return opts, False
     return replace(
@@ -218,7 +218,8 @@ def solve_min_time(
     problem : Problem
         Model, ``z0``, ``beta``, ``eps``; its ``[direct]`` table may set ``N``, ``substeps``,
         ``substep_tol``, ``integrator`` (``"rk4"``/``"cvodes"``), ``tf_max``, ``tol``,
-        ``max_iter``, ``fallback``. Explicit arguments win over the table.
+        ``max_iter``, ``intervals_per_arc``, ``iterations_per_arc``, ``fallback``. Explicit
+        arguments win over the table.
     guess : Trajectory, OCPResult or None
         Warm start. A feedback ``Trajectory`` (``t``, ``z``, ``u``, ``tf``, optionally ``arcs``
         and ``sample``) is sampled at the scaled nodes and gives the default ``tf_max`` (its
@@ -228,7 +229,10 @@ def solve_min_time(
         is simulated for an :class:`~acrobot_ocp.dynamics.Acrobot`; other models get a
         constant guess and need ``tf_max``.
     N : int
-        Number of control intervals (default 100).
+        Number of control intervals (default 100). A warm start of more than
+        :data:`MANY_ARCS` bang arcs (a long swing-up) gets at least ``intervals_per_arc`` (10)
+        per arc, at least ``iterations_per_arc`` (50) IPOPT iterations per arc and the filter
+        ceiling :data:`LONG_CEILING` (see :func:`_grid_for`).
     method : RK4 or CVODES
         Integrator over one interval, used as given. Default: RK4 with the ``[direct]``
         ``substeps`` (4), doubled until its error over one interval along the warm start is at
