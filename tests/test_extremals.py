@@ -179,10 +179,11 @@ def test_plot_extremal_field():
     assert plot_extremal_field(field, ax=ax) is ax.figure
 
 
-def test_the_field_finds_the_optimum_the_structure_search_missed():
-    """random20_04: from the feedback and direct starts the descent over structures (+-1 and
-    +2 arcs, perturbations; 3 rounds) ends at 4.5158429 s; the earliest extremals of the field
-    start in the basin of 4.3582825 s, 3.5 % faster, which the chain verifies."""
+def test_the_field_starts_in_the_basin_of_the_optimum():
+    """random20_04: the earliest extremals of the field start in the basin of 4.3582825 s,
+    which the chain verifies. With IPOPT's default filter ceiling the descent over structures
+    from the feedback and direct starts alone ended at 4.5158429 s, 3.5 % slower; with the
+    ceiling at 1 (``acrobot_ocp.ipopt``) it reaches the same optimum, never a better one."""
     from acrobot_ocp import load_problems
     from acrobot_ocp.ocp import solve_min_time
     from acrobot_ocp.simulate import simulate
@@ -199,4 +200,5 @@ def test_the_field_finds_the_optimum_the_structure_search_missed():
     best = next(e for e in with_field.local_optima if e.get("best"))
     assert any(src.startswith("extremal #") for src in best["sources"]), best["sources"]
     without = refine(problem, direct, feedback=fb, field_samples=0, verify_pmp=False, **checks)
-    assert without.tf == pytest.approx(4.5158429070, abs=1e-8)
+    assert without.success, without.message
+    assert without.tf >= with_field.tf - 1e-9
