@@ -130,52 +130,17 @@ def shoot_indirect(
     ``lam4(t_i) = 0`` the Hamiltonian is continuous at the switches and constant on each arc,
     so ``H = -1`` on the whole horizon. Newton steps are damped (backtracking on ``max |F|``).
     """
-    controls = tuple(math.copysign(float(problem.beta), float(u)) for u in arc_controls)
-    m = len(controls)
-    times = np.append(np.asarray(switch_times, dtype=float), float(tf))
-    if times.size != m:
-        raise ValueError(f"{m} arcs need {m - 1} switch times, got {times.size - 1}")
+    controls, times = _controls_and_times(problem, arc_controls, switch_times, tf)
     nx = int(problem.model.nx)
     if steps is None:
         steps = steps_for(np.diff(np.concatenate([[0.0], times])), h_max)
     fn_F, fn_J = _shooting_function(problem.model, float(problem.eps), tuple(steps), stages)
     p = np.concatenate([np.asarray(problem.z0, dtype=float), controls])
     w = np.concatenate([np.asarray(lam0, dtype=float), times, np.asarray(nu, dtype=float)])
-
-    def evaluate_F(w: np.ndarray) -> np.ndarray:
-        return np.array(fn_F(w, p)).reshape(-1)
-
-    def evaluate_J(w: np.ndarray) -> np.ndarray:
-        return np.array(fn_J(w, p))
-
-    def valid(w: np.ndarray) -> bool:
-        t = w[nx : nx + m]
-        return bool(np.all(np.diff(np.concatenate([[0.0], t])) >= 0.0))
-
-    w, history, status, it, J = _damped_newton(
-        evaluate_F, evaluate_J, valid, w, tol=tol, floor=floor, max_iter=max_iter
-    )
-    resid = history[-1]
-    try:
-        cond = float(np.linalg.cond(J))
-    except np.linalg.LinAlgError:
-        cond = math.inf
-    return IndirectSolution(
-        arc_controls=controls,
-        lam0=w[:nx].copy(),
-        switch_times=w[nx : nx + m - 1].copy(),
-        tf=float(w[nx + m - 1]),
-        nu=w[nx + m :].copy(),
-        residual=resid,
-        residual_history=tuple(history),
-        iterations=it,
-        jacobian_cond=cond,
-        steps=tuple(steps),
-        status=status,
-        success=status == "converged",
-        message=f"Newton {status} in {it} iteration(s): max |F| {history[0]:.1e} -> {resid:.1e}"
-        f", cond(J) = {cond:.1e}",
-    )
+    return _newton(
+        fn_F, fn_J, p, w, controls, nx, tuple(steps), positive=False, tol=tol, floor=floor,
+        max_iter=max_iter, label="Newton", where="",
+    )  # fmt: skip
 
 
 @model_cache(maxsize=128)
@@ -296,11 +261,7 @@ def shoot_indirect_ms(
     at a time (:func:`_ms_costate_guess`). Where one flow amplifies round-off in ``lam(0)``
     by ``cond(J)`` above 1e9, each segment's flow amplifies it only over its own length.
     """
-    controls = tuple(math.copysign(float(problem.beta), float(u)) for u in arc_controls)
-    m = len(controls)
-    times = np.append(np.asarray(switch_times, dtype=float), float(tf))
-    if times.size != m:
-        raise ValueError(f"{m} arcs need {m - 1} switch times, got {times.size - 1}")
+    controls, times = _controls_and_times(problem, arc_controls, switch_times, tf)
     nx = int(problem.model.nx)
     durations = np.diff(np.concatenate([[0.0], times]))
     layout = layout_for(durations, h_max)
@@ -312,6 +273,48 @@ def shoot_indirect_ms(
     X = np.hstack([z_nodes, lam_nodes[1:]]).reshape(-1)
     w = np.concatenate([lam_nodes[0], times, nu, X])
 
+    return _newton(
+        fn_F, fn_J, p, w, controls, nx, tuple(layout.steps), positive=True, tol=tol,
+        floor=floor, max_iter=max_iter, label="multiple-shooting Newton",
+        where=f" over {sum(layout.segments)} segments", ng=nu.size,
+    )  # fmt: skip
+
+
+def _controls_and_times(
+    problem: Problem, arc_controls: Floats, switch_times: Floats, tf: float
+) -> tuple[tuple[float, ...], np.ndarray]:
+    """The arc controls snapped to ``+-beta`` and the arc end times ``(t_1..t_{m-1}, tf)``."""
+    controls = tuple(math.copysign(float(problem.beta), float(u)) for u in arc_controls)
+    m = len(controls)
+    times = np.append(np.asarray(switch_times, dtype=float), float(tf))
+    if times.size != m:
+        raise ValueError(f"{m} arcs need {m - 1} switch times, got {times.size - 1}")
+    return controls, times
+
+
+def _newton(
+    fn_F: ca.Function,
+    fn_J: ca.Function,
+    p: np.ndarray,
+    w: np.ndarray,
+    controls: tuple[float, ...],
+    nx: int,
+    steps: tuple[int, ...],
+    *,
+    positive: bool,
+    tol: float,
+    floor: float,
+    max_iter: int,
+    label: str,
+    where: str,
+    ng: int | None = None,
+) -> IndirectSolution:
+    """Damped Newton on ``F(w, p) = 0`` from ``w = (lam0, t_1..t_m, nu, ...)``, and its
+    solution: the switch times must stay ordered (``positive``: arcs of positive length).
+    ``ng`` is the size of ``nu`` (default: the rest of ``w``)."""
+    m = len(controls)
+    nu_end = None if ng is None else nx + m + ng
+
     def evaluate_F(w: np.ndarray) -> np.ndarray:
         return np.array(fn_F(w, p)).reshape(-1)
 
@@ -319,7 +322,8 @@ def shoot_indirect_ms(
         return np.array(fn_J(w, p))
 
     def valid(w: np.ndarray) -> bool:
-        return bool(np.all(np.diff(np.concatenate([[0.0], w[nx : nx + m]])) > 0.0))
+        d = np.diff(np.concatenate([[0.0], w[nx : nx + m]]))
+        return bool(np.all(d > 0.0) if positive else np.all(d >= 0.0))
 
     w, history, status, it, J = _damped_newton(
         evaluate_F, evaluate_J, valid, w, tol=tol, floor=floor, max_iter=max_iter
@@ -333,17 +337,16 @@ def shoot_indirect_ms(
         lam0=w[:nx].copy(),
         switch_times=w[nx : nx + m - 1].copy(),
         tf=float(w[nx + m - 1]),
-        nu=w[nx + m : nx + m + nu.size].copy(),
+        nu=w[nx + m : nu_end].copy(),
         residual=history[-1],
         residual_history=tuple(history),
         iterations=it,
         jacobian_cond=cond,
-        steps=tuple(layout.steps),
+        steps=steps,
         status=status,
         success=status == "converged",
-        message=f"multiple-shooting Newton {status} in {it} iteration(s) over "
-        f"{sum(layout.segments)} segments: max |F| {history[0]:.1e} -> {history[-1]:.1e}, "
-        f"cond(J) = {cond:.1e}",
+        message=f"{label} {status} in {it} iteration(s){where}: max |F| {history[0]:.1e} -> "
+        f"{history[-1]:.1e}, cond(J) = {cond:.1e}",
     )
 
 
