@@ -136,8 +136,8 @@ def test_table1_case2_to_the_catch_set_ends_optimal():
     switch moves the final state 600 to 5500 times as much, and the single-shooting switching
     times found no solution (``failed``). Shot multiply, the chain ends at a strict local
     minimum below the direct time, with the multiple-shooting indirect residual below 1e-9,
-    on the boundary ``V = rho``, and the LQR balances from there. (The independent PMP check's
-    single flow does not resolve this trajectory to 1e-8: see the README.)"""
+    on the boundary ``V = rho``, and the LQR balances from there. The PMP check integrates
+    the extremal segment by segment from its nodes and passes at 1e-8 (one flow gave 0.04)."""
     from acrobot_ocp import simulate
     from acrobot_ocp.manoeuvre import optimal_manoeuvre
 
@@ -148,6 +148,10 @@ def test_table1_case2_to_the_catch_set_ends_optimal():
     assert man.status == "optimal", man.to_dict()["message"]
     assert opt.second_order["verdict"] == "strict_local_minimum"
     assert opt.indirect is not None and opt.indirect.residual <= 1e-9
+    assert opt.pmp is not None and opt.pmp.satisfied and opt.pmp.max_residual <= 1e-8, (
+        opt.pmp.message if opt.pmp else None
+    )
+    assert opt.pmp.residuals["continuity"] <= 1e-9
     assert opt.tf < man.direct.tf
     assert opt.tf <= 5.3200717394 + 1e-9
     assert abs(float(np.atleast_1d(problem.S(man.end_state))[0])) <= 1e-8

@@ -440,9 +440,11 @@ def _final_checks(
         if not (settings.verify_pmp and a.controls):
             return None
         with clock("pmp"):
+            # The indirect solution goes with it: when it is the answer and shot multiply,
+            # its nodes let the check integrate segment by segment (pmp.segments).
             view = OptimalResult(
                 a.tf, tuple(a.controls), np.asarray(a.switches), a.lam0, a.nu, a.traj, None,
-                p.second, local, clock.times, a.status, a.success, "",
+                p.second, local, clock.times, a.status, a.success, "", indirect=p.ind,
             )  # fmt: skip
             return verify(problem, view, tol=1e-8)
 

@@ -27,7 +27,7 @@ from ..dynamics import ControlAffineModel
 from ..problem import Problem
 from ..terminal import terminal_constraint, terminal_jacobian
 from .flow import H_FINE, STAGES, Floats, arc_flow, steps_for
-from .multiple_shooting import Layout, layout_for, node_states
+from .multiple_shooting import Layout, layout_for, node_states, node_times
 from .result import IndirectSolution, SwitchingTimeSolution
 
 __all__ = ["costate_from_multiplier", "shoot_indirect", "shoot_indirect_ms"]
@@ -273,10 +273,16 @@ def shoot_indirect_ms(
     X = np.hstack([z_nodes, lam_nodes[1:]]).reshape(-1)
     w = np.concatenate([lam_nodes[0], times, nu, X])
 
+    def extremal_nodes(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        d = np.diff(np.concatenate([[0.0], w[nx : nx + len(controls)]]))
+        first = np.concatenate([np.asarray(problem.z0, dtype=float), w[:nx]])
+        rest = w[nx + len(controls) + nu.size :].reshape(-1, 2 * nx)
+        return np.concatenate([[0.0], node_times(d, layout)]), np.vstack([first, rest])
+
     return _newton(
         fn_F, fn_J, p, w, controls, nx, tuple(layout.steps), positive=True, tol=tol,
         floor=floor, max_iter=max_iter, label="multiple-shooting Newton",
-        where=f" over {sum(layout.segments)} segments", ng=nu.size,
+        where=f" over {sum(layout.segments)} segments", ng=nu.size, nodes=extremal_nodes,
     )  # fmt: skip
 
 
@@ -308,10 +314,12 @@ def _newton(
     label: str,
     where: str,
     ng: int | None = None,
+    nodes: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> IndirectSolution:
     """Damped Newton on ``F(w, p) = 0`` from ``w = (lam0, t_1..t_m, nu, ...)``, and its
     solution: the switch times must stay ordered (``positive``: arcs of positive length).
-    ``ng`` is the size of ``nu`` (default: the rest of ``w``)."""
+    ``ng`` is the size of ``nu`` (default: the rest of ``w``); ``nodes`` gives the node times
+    and states of a multiple-shooting ``w``."""
     m = len(controls)
     nu_end = None if ng is None else nx + m + ng
 
@@ -328,6 +336,7 @@ def _newton(
     w, history, status, it, J = _damped_newton(
         evaluate_F, evaluate_J, valid, w, tol=tol, floor=floor, max_iter=max_iter
     )
+    t_nodes, x_nodes = (np.zeros(0), np.zeros((0, 0))) if nodes is None else nodes(w)
     try:
         cond = float(np.linalg.cond(J))
     except np.linalg.LinAlgError:
@@ -347,6 +356,8 @@ def _newton(
         success=status == "converged",
         message=f"{label} {status} in {it} iteration(s){where}: max |F| {history[0]:.1e} -> "
         f"{history[-1]:.1e}, cond(J) = {cond:.1e}",
+        node_times=t_nodes,
+        node_states=x_nodes,
     )
 
 

@@ -119,6 +119,11 @@ class IndirectSolution:
     jacobian_cond : float
         Condition number of the shooting Jacobian at the solution.
     status, success, message
+    node_times : numpy.ndarray, shape (k,)
+        Multiple shooting only (else empty): the start of every segment, s, ``0`` first.
+    node_states : numpy.ndarray, shape (k, 2 nx)
+        The state and costate ``(z, lam)`` at those times, ``(z0, lam(0))`` first: the
+        candidate extremal that :func:`~acrobot_ocp.pmp.verify` checks segment by segment.
     """
 
     arc_controls: tuple[float, ...]
@@ -134,6 +139,8 @@ class IndirectSolution:
     status: str
     success: bool
     message: str
+    node_times: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
+    node_states: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)), repr=False)
 
     def to_dict(self) -> dict[str, Any]:
         return to_plain({k: getattr(self, k) for k in self.__dataclass_fields__})

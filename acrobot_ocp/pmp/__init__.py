@@ -9,18 +9,21 @@ control given as constant-control arcs -- the feedback :class:`Trajectory`, a di
 turns them into numbers with a tolerance (:class:`PMPReport`).
 
 Every input is first reduced to one small representation, :class:`ControlArcs` (initial state
-and a sequence of constant-control arcs ending at ``tf``; :mod:`.arcs`); the state is then
-re-integrated on each arc with tight tolerances (:mod:`.flow`), so the verdict does not
-depend on how the input was computed. The checks are :mod:`.verification`, the report
-:mod:`.report`. The package is generic over models with the ``ControlAffineModel`` interface
-(``nx``, ``b``, ``f``, ``jac_f``, ``casadi``, ``terminal_function``): the acrobot with the
-scalar energy surface ``S``, and the double integrator of :mod:`acrobot_ocp.reference` with
-the vector target ``z = 0``.
+and a sequence of constant-control arcs ending at ``tf``; :mod:`.arcs`); the state is then re-
+integrated on each arc with tight tolerances (:mod:`.flow`), so the verdict does not depend on
+how the input was computed. A multiple-shooting candidate that carries its state and costate at
+its segment starts (:class:`ExtremalNodes`) is integrated segment by segment from them instead
+(:mod:`.segments`): one flow cannot resolve a long chaotic horizon. The checks are
+:mod:`.verification`, the report :mod:`.report`. The package is generic over models with the
+``ControlAffineModel`` interface (``nx``, ``b``, ``f``, ``jac_f``, ``casadi``,
+``terminal_function``): the acrobot with the scalar energy surface ``S``, and the double
+integrator of :mod:`acrobot_ocp.reference` with the vector target ``z = 0``.
 """
 
-from .arcs import ControlArcs, as_arcs
+from .arcs import ControlArcs, ExtremalNodes, as_arcs
 from .flow import BACKWARD_DRIFT, SEGMENT, ArcFlow, propagate
 from .report import STATUSES, PMPReport
+from .segments import SegmentFlow, propagate_segments
 from .verification import verify
 
 __all__ = [
@@ -29,8 +32,11 @@ __all__ = [
     "STATUSES",
     "ArcFlow",
     "ControlArcs",
+    "ExtremalNodes",
     "PMPReport",
+    "SegmentFlow",
     "as_arcs",
     "propagate",
+    "propagate_segments",
     "verify",
 ]

@@ -17,7 +17,24 @@ import numpy as np
 
 from ..problem import Problem
 
-__all__ = ["ControlArcs", "as_arcs"]
+__all__ = ["ControlArcs", "ExtremalNodes", "as_arcs"]
+
+
+@dataclass(frozen=True, eq=False)
+class ExtremalNodes:
+    """A candidate extremal at the start of each of its shooting segments.
+
+    Parameters
+    ----------
+    t : numpy.ndarray, shape (k,)
+        Segment starts, s, increasing from the first arc's start; every arc boundary is one.
+    z, lam : numpy.ndarray, shape (k, nx)
+        State and costate at those times (a multiple-shooting solution's nodes).
+    """
+
+    t: np.ndarray
+    z: np.ndarray
+    lam: np.ndarray
 
 
 @dataclass(frozen=True, eq=False)
@@ -39,6 +56,10 @@ class ControlArcs:
     note : str
         What the source said about itself when it is not a finished solution (a simulation
         that stopped before the surface, a solver that failed); repeated in the report.
+    nodes : ExtremalNodes or None
+        The state and costate of a candidate extremal at its segment starts (a
+        multiple-shooting indirect solution): :func:`verify` then integrates every segment
+        from its own node instead of one flow over the horizon.
     """
 
     z0: np.ndarray
@@ -47,6 +68,7 @@ class ControlArcs:
     t_nodes: np.ndarray | None = field(default=None, repr=False)
     lam_nodes: np.ndarray | None = field(default=None, repr=False)
     note: str = ""
+    nodes: ExtremalNodes | None = field(default=None, repr=False)
 
     @property
     def t0(self) -> float:
@@ -123,7 +145,23 @@ def _from_optimal(obj: Any, z0: np.ndarray, tol: float) -> ControlArcs:
             f"switch times, got {len(times) - 2}"
         )
     raw = [(times[k], times[k + 1], controls[k]) for k in range(len(controls))]
-    return ControlArcs(z0, _clean_arcs(raw, merge_tol=tol, what="OptimalResult"), "optimal")
+    arcs = _clean_arcs(raw, merge_tol=tol, what="OptimalResult")
+    return ControlArcs(z0, arcs, "optimal", nodes=_extremal_nodes(obj, times, len(arcs)))
+
+
+def _extremal_nodes(obj: Any, times: list[float], n_arcs: int) -> ExtremalNodes | None:
+    """The nodes of the result's multiple-shooting indirect solution, when that solution is
+    the answer: converged, with the answer's arcs and times."""
+    ind = getattr(obj, "indirect", None)
+    t = np.asarray(getattr(ind, "node_times", np.zeros(0)), dtype=float)
+    x = np.asarray(getattr(ind, "node_states", np.zeros((0, 0))), dtype=float)
+    if ind is None or not ind.success or t.size == 0 or n_arcs != len(times) - 1:
+        return None
+    own = [0.0, *(float(v) for v in ind.switch_times), float(ind.tf)]
+    if len(own) != len(times) or not np.allclose(own, times, rtol=0.0, atol=1e-12):
+        return None
+    nx = x.shape[1] // 2
+    return ExtremalNodes(t, x[:, :nx], x[:, nx:])
 
 
 def _from_trajectory(obj: Any, problem: Problem, z0: np.ndarray, tol: float) -> ControlArcs:

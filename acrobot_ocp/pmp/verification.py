@@ -23,13 +23,12 @@ from ..terminal import terminal_jacobian
 from .arcs import ControlArcs, as_arcs
 from .flow import ArcFlow, propagate
 from .report import PMPReport, empty_report
+from .segments import SegmentFlow, propagate_segments
 
 __all__ = ["verify"]
 
 
-def _zeros(
-    flow: ArcFlow, values: Callable[[int, np.ndarray], np.ndarray], grids: list[np.ndarray]
-) -> np.ndarray:
+def _zeros(values: Callable[[int, np.ndarray], np.ndarray], grids: list[np.ndarray]) -> np.ndarray:
     """Zeros of a function continuous in t, by sign changes on the grids and Brent's method.
 
     ``values(i, t)`` evaluates the function on arc ``i`` at the times ``t``. A double root
@@ -202,6 +201,64 @@ def _transversality(
 
 
 @dataclass(frozen=True)
+class _Extremal:
+    """State and costate on every arc, from one flow or from a candidate's segments."""
+
+    z_on: Callable[[int, np.ndarray], np.ndarray]  # arc i, times (n,) -> (n, nx)
+    lam_on: Callable[[int, np.ndarray], np.ndarray]
+    z_ends: np.ndarray  # (m, 2, nx): at the start and the end of every arc
+    lam_ends: np.ndarray
+    impulse: np.ndarray  # (m + 1, nx): Phi(t_j, tf)^T b at every arc boundary
+
+
+def _along_flow(flow: ArcFlow, lam_tf: np.ndarray, b: np.ndarray) -> _Extremal:
+    """The extremal of one state flow from ``z0`` and the costate ``Phi(t, tf) lam(tf)``."""
+    nx = flow.nx
+
+    def z_on(i: int, t: np.ndarray) -> np.ndarray:
+        return np.asarray(flow.state[i](t), dtype=float).T.reshape(-1, nx)
+
+    def lam_on(i: int, t: np.ndarray) -> np.ndarray:
+        return np.asarray(flow.stm[i](t), dtype=float).T.reshape(-1, nx, nx) @ lam_tf
+
+    lam_nodes = flow.phi_nodes @ lam_tf
+    ends = np.stack([flow.z_nodes[:-1], flow.z_nodes[1:]], axis=1)
+    lam_ends = np.stack([lam_nodes[:-1], lam_nodes[1:]], axis=1)
+    return _Extremal(z_on, lam_on, ends, lam_ends, np.transpose(flow.phi_nodes, (0, 2, 1)) @ b)
+
+
+def _along_segments(seg: SegmentFlow, nx: int) -> _Extremal:
+    """The extremal of a candidate's nodes, every segment integrated from its own."""
+
+    def z_on(i: int, t: np.ndarray) -> np.ndarray:
+        return np.asarray(seg.state[i](t), dtype=float).T.reshape(-1, nx)
+
+    def lam_on(i: int, t: np.ndarray) -> np.ndarray:
+        return np.asarray(seg.costate[i](t), dtype=float).T.reshape(-1, nx)
+
+    return _Extremal(z_on, lam_on, seg.z_ends, seg.lam_ends, seg.impulse)
+
+
+def _terminal_costate(
+    problem: Problem, z_tf: np.ndarray, lam_tf: np.ndarray, u_tf: float
+) -> tuple[_Terminal, float]:
+    """The terminal quantities of a candidate that carries its costate, and how far
+    ``lam(tf)`` is from the span of ``(dg/dz)^T`` (transversality, relative to ``|lam(tf)|``):
+    ``nu`` is the least-squares multiplier, and ``H(tf) = -1`` is the Hamiltonian's check."""
+    model = problem.model
+    b = np.asarray(model.b, dtype=float)
+    g_val, G = terminal_jacobian(model, problem.eps, z_tf)
+    nu, *_ = np.linalg.lstsq(G.T, lam_tf, rcond=None)
+    norm = float(np.linalg.norm(lam_tf))
+    miss = float(np.linalg.norm(lam_tf - G.T @ nu)) / norm if norm > 0 else math.inf
+    lam4_tf = float(b @ lam_tf)
+    alpha = lam_tf / lam4_tf if lam4_tf != 0.0 else lam_tf.copy()
+    f_tf = np.asarray(model.f(z_tf, 0.0), dtype=float)
+    terminal = float(np.max(np.abs(g_val)))
+    return _Terminal(lam_tf, nu, alpha, f_tf, u_tf, terminal, ""), miss
+
+
+@dataclass(frozen=True)
 class _Samples:
     """Dense samples for plots and the per-arc evaluators of ``s_a`` and ``s``."""
 
@@ -216,9 +273,7 @@ class _Samples:
     s_on: Callable[[int, np.ndarray], np.ndarray] | None
 
 
-def _samples(
-    problem: Problem, arcs: ControlArcs, flow: ArcFlow, lam_tf: np.ndarray, n_samples: int
-) -> _Samples:
+def _samples(problem: Problem, arcs: ControlArcs, ext: _Extremal, n_samples: int) -> _Samples:
     """Dense samples, each arc with both ends; more samples on longer arcs."""
     model = problem.model
     nx = int(model.nx)
@@ -229,13 +284,7 @@ def _samples(
     for t0, t1, _u in arcs.arcs:
         n = max(8, math.ceil(n_samples * (t1 - t0) / T))
         grids.append(np.linspace(t0, t1, n + 1))
-
-    def z_on(i: int, t: np.ndarray) -> np.ndarray:
-        return np.asarray(flow.state[i](t), dtype=float).T.reshape(-1, nx)
-
-    def lam_on(i: int, t: np.ndarray) -> np.ndarray:
-        phi = np.asarray(flow.stm[i](t), dtype=float).T.reshape(-1, nx, nx)
-        return phi @ lam_tf
+    z_on, lam_on = ext.z_on, ext.lam_on
 
     def s_a_on(i: int, t: np.ndarray) -> np.ndarray:
         return lam_on(i, t) @ b
@@ -288,7 +337,7 @@ class _Checks:
 
 
 def _switching_checks(
-    problem: Problem, arcs: ControlArcs, flow: ArcFlow, sw: _Switches, term: _Terminal,
+    problem: Problem, arcs: ControlArcs, ext: _Extremal, sw: _Switches, term: _Terminal,
     smp: _Samples, bang_tol: float,
 ) -> _Checks:  # fmt: skip
     """``H`` at both ends of every arc, ``s_a`` at the switches, Theorem 4, the gaps to the
@@ -296,24 +345,23 @@ def _switching_checks(
     model = problem.model
     beta = float(problem.beta)
     b = np.asarray(model.b, dtype=float)
-    lam_tf, alpha = term.lam_tf, term.alpha
+    alpha = term.alpha
     # H at both ends of every arc, from the integrator's end values (H is constant on an arc,
     # so these are all its values; the dense samples are for plots).
-    lam_nodes = flow.phi_nodes @ lam_tf
     H_ends = []
     for i, u_i in enumerate(sw.controls):
-        for j in (i, i + 1):
-            fz = np.asarray(model.f(flow.z_nodes[j], 0.0), dtype=float) + b * u_i
-            H_ends.append(float(lam_nodes[j] @ fz))
-    lam4_max = float(max(np.max(np.abs(smp.s_a)), np.max(np.abs(lam_nodes @ b))))
-    s_a_zeros = _zeros(flow, smp.s_a_on, smp.grids)
-    s_zeros = _zeros(flow, smp.s_on, smp.grids) if smp.s_on is not None else np.zeros(0)
+        for end in (0, 1):
+            fz = np.asarray(model.f(ext.z_ends[i, end], 0.0), dtype=float) + b * u_i
+            H_ends.append(float(ext.lam_ends[i, end] @ fz))
+    lam4_max = float(max(np.max(np.abs(smp.s_a)), np.max(np.abs(ext.lam_ends @ b))))
+    s_a_zeros = _zeros(smp.s_a_on, smp.grids)
+    s_zeros = _zeros(smp.s_on, smp.grids) if smp.s_on is not None else np.zeros(0)
 
-    lam4_sw = np.array([float(lam_nodes[k + 1] @ b) for k in sw.switch_idx])
+    lam4_sw = np.array([float(ext.lam_ends[k, 1] @ b) for k in sw.switch_idx])
     lam4_sw_n = lam4_sw / lam4_max if lam4_max > 0 else lam4_sw
     ortho = []
     for k in sw.switch_idx:
-        v = flow.phi_nodes[k + 1].T @ b
+        v = ext.impulse[k + 1]
         den = float(np.linalg.norm(alpha) * np.linalg.norm(v))
         ortho.append(float(alpha @ v) / den if den > 0 else float("nan"))
     if s_a_zeros.size:
@@ -453,6 +501,19 @@ def verify(
     ``H(t) = lam^T (f + b u)`` on every arc (constant on each arc; at a switch it jumps by
     ``s_a(t_si) (u+ - u-)``), and the Theorem-4 inner products are
     ``<alpha, Phi(t_si, tf)^T b> = s_a(t_si) / s_a(tf)``, reported as cosines.
+
+    A candidate extremal that carries its state and costate at the start of every shooting
+    segment (``ControlArcs.nodes``: an ``OptimalResult`` whose answer is a converged
+    multiple-shooting indirect solution) is checked segment by segment
+    (:func:`~acrobot_ocp.pmp.segments.propagate_segments`): one flow over a long chaotic
+    horizon amplifies the integrator's round-off beyond any tolerance, and the costate brought
+    back from ``tf`` grows in the directions the extremal's does not. The costate is then the
+    candidate's; ``lam(tf)`` is its last segment's end, ``nu`` the least-squares multiplier of
+    ``lam(tf) = (dg/dz)^T nu``, and two more residuals enter: ``continuity`` (the largest
+    defect between a segment's end and the next node, relative to ``max(1, |z|)`` and
+    ``max(1, max |lam|)``) and ``transversality`` (``|lam(tf) - (dg/dz)^T nu| / |lam(tf)|``,
+    zero when ``lam(tf)`` is free, as at the upright point). The multiplier costates of a
+    direct solution are compared only along one flow.
     """
     if not (math.isfinite(tol) and tol > 0.0):
         raise ValueError(f"tol must be a positive finite number, got {tol!r}")
@@ -464,19 +525,34 @@ def verify(
             f"{arcs.tf - arcs.t0:.3g} s; nothing to verify"
         )
         return empty_report(problem, arcs, "too_short", msg, tol)
-    flow = propagate(problem, arcs, rtol=rtol, atol=atol)
-    if not flow.success:
-        return empty_report(problem, arcs, "integration_failed", flow.message, tol)
     sw = _switches(arcs, float(problem.beta), bang_tol)
-    term = _transversality(problem, arcs, flow, sw, tol)
-    if isinstance(term, PMPReport):
-        return term
-    smp = _samples(problem, arcs, flow, term.lam_tf, n_samples)
-    chk = _switching_checks(problem, arcs, flow, sw, term, smp, bang_tol)
-    residuals = _residuals(sw, term, chk)
-    rel_diff, c_scale, rel_diff_scaled = _costate_comparison(arcs, flow, term.lam_tf, nx)
-    status, satisfied, message = _verdict(arcs, sw, residuals, tol, term)
     b = np.asarray(problem.model.b, dtype=float)
+    extra: dict[str, float] = {}
+    rel_diff = c_scale = rel_diff_scaled = None
+    if arcs.nodes is not None:
+        seg = propagate_segments(problem, arcs, rtol=rtol, atol=atol)
+        if not seg.success:
+            return empty_report(problem, arcs, "integration_failed", seg.message, tol)
+        term, miss = _terminal_costate(problem, seg.z_ends[-1, 1], seg.lam_ends[-1, 1],
+                                       float(sw.controls[-1]))  # fmt: skip
+        ext = _along_segments(seg, nx)
+        extra = {"continuity": max(seg.defect_z, seg.defect_lam), "transversality": miss}
+        how = f"{seg.segments} segments integrated from the candidate's own nodes"
+    else:
+        flow = propagate(problem, arcs, rtol=rtol, atol=atol)
+        if not flow.success:
+            return empty_report(problem, arcs, "integration_failed", flow.message, tol)
+        single = _transversality(problem, arcs, flow, sw, tol)
+        if isinstance(single, PMPReport):
+            return single
+        term, ext, how = single, _along_flow(flow, single.lam_tf, b), ""
+        rel_diff, c_scale, rel_diff_scaled = _costate_comparison(arcs, flow, term.lam_tf, nx)
+    smp = _samples(problem, arcs, ext, n_samples)
+    chk = _switching_checks(problem, arcs, ext, sw, term, smp, bang_tol)
+    residuals = _residuals(sw, term, chk) | extra
+    status, satisfied, message = _verdict(arcs, sw, residuals, tol, term)
+    if how:
+        message += f"; {how}"
     return PMPReport(
         lam_tf=term.lam_tf,
         nu=np.asarray(term.nu, dtype=float).reshape(-1),
