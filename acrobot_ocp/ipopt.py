@@ -116,13 +116,22 @@ def switching_time_ipopt_options(tol: float, max_iter: int) -> IpoptOptions:
     return tuple(sorted(opts.items()))
 
 
-def multiple_shooting_ipopt_options(tol: float, max_iter: int) -> IpoptOptions:
+def multiple_shooting_ipopt_options(
+    tol: float, max_iter: int, *, from_solution: bool = False
+) -> IpoptOptions:
     """IPOPT options of the multiple-shooting switching-time problem: the exact Hessian (the
     node states make the problem sparse and each constraint mildly non-linear, where a
     quasi-Newton Hessian stalls) and the adaptive barrier.
 
-    ``acceptable_tol`` is ``1e3 tol``, as for the single-shooting problem.
+    ``acceptable_tol`` is ``1e3 tol``, as for the single-shooting problem. ``from_solution``
+    is for a start at a solution of a nearby problem (the search grid's optimum re-solved on
+    the accurate grid): a small monotone barrier and no push off the bounds, so that the
+    first steps stay at the start. From the search's optimum of the hanging rest to the catch
+    set (7.088 s, 10 arcs) the adaptive barrier's first steps reached a violation of 0.74,
+    and the solve ran to its iteration cap; this one converges.
     """
     opts = _common(tol, int(max_iter))
     opts.update(acceptable_tol=1e3 * tol, mu_strategy="adaptive")
+    if from_solution:
+        opts.update(mu_strategy="monotone", mu_init=1e-6, bound_push=1e-8, bound_frac=1e-8)
     return tuple(sorted(opts.items()))

@@ -186,3 +186,25 @@ def test_switching_times_from_the_energy_law_stay_on_the_target():
     assert sto.success, sto.message
     assert sto.terminal_residual <= 1e-9
     assert sto.tf < fb.tf - 1e-3
+
+
+def test_the_search_optimum_is_polished_from_where_it_stands():
+    """The hanging rest to the catch set (Table I's model, beta = 4): the search grid's
+    optimum has 10 arcs and 7.088 s, the last arc 27 ms. Re-solved on the accurate grid by
+    multiple shooting from that solution, IPOPT's adaptive barrier first went to a violation
+    of 0.74 and ran to its iteration cap, and the case ended ``failed``; started as a
+    solution (a small monotone barrier) it converges where it stands."""
+    from acrobot_ocp import load_suite
+
+    problem = next(p for p in load_suite("balance.toml") if p.name == "balance_hanging_rest")
+    problem = problem.replace(target="catch")
+    durations = [
+        0.1745778687, 0.5600631429, 0.6811864893, 0.9642629971, 1.1838773035, 1.4703846802,
+        0.5052314097, 0.9860127546, 0.5349802546, 0.0273643518,
+    ]  # fmt: skip
+    controls = [(-4.0) * (-1.0) ** k for k in range(len(durations))]
+    sto = solve_switching_times(problem, controls, durations, ms_horizon=0.0)
+    assert sto.status == "converged_ms" and sto.success, sto.message
+    assert sto.tf == pytest.approx(7.0879412547, abs=1e-9)
+    assert sto.terminal_residual <= 1e-10
+    assert len(sto.arc_controls) == 10 and np.all(sto.durations > 0.0)

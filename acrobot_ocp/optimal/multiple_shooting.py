@@ -237,6 +237,8 @@ def solve_in_box_ms(
     trust: float | None,
     tol: float,
     max_iter: int,
+    *,
+    from_solution: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, str, int, bool, float, np.ndarray]:
     """IPOPT on the multiple-shooting problem from ``centre`` (durations) and ``states``.
 
@@ -244,7 +246,9 @@ def solve_in_box_ms(
     :func:`~acrobot_ocp.optimal.switching.solve_switching_times`' single-shooting round does,
     plus the node states of the solution. ``trust`` bounds the durations as there (``None``:
     only ``d >= 0``); the momenta are bounded by three times the largest of the start, which
-    keeps IPOPT's trial points where the fixed-step flow is accurate.
+    keeps IPOPT's trial points where the fixed-step flow is accurate. ``from_solution``: the
+    start is a solution on another grid (see
+    :func:`~acrobot_ocp.ipopt.multiple_shooting_ipopt_options`).
     """
     nx = int(problem.model.nx)
     m = len(layout.segments)
@@ -258,7 +262,9 @@ def solve_in_box_ms(
     if trust is not None:
         radius = trust * (centre + 0.2 * centre.sum() / centre.size)
         lb, ub = np.maximum(centre - radius, 0.0), centre + radius
-    ipopt = multiple_shooting_ipopt_options(tol, min(max_iter, MS_MAX_ITER))
+    ipopt = multiple_shooting_ipopt_options(
+        tol, min(max_iter, MS_MAX_ITER), from_solution=from_solution
+    )
     solver = _ms_solver(problem.model, float(problem.eps), layout, stages, ipopt)
     sol = solver(
         x0=np.concatenate([centre, S0.reshape(-1)]),

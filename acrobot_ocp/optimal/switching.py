@@ -461,14 +461,18 @@ def _polish(
         # sensitivity to the durations, 1e4 and more on the acrobot, lifts the single flow's
         # round-off in g above Newton's tolerance):
         # IPOPT on the accurate grid by multiple shooting, from the search's nodes (no trust
-        # box: the search's solution is already in the basin).
+        # box: the search's solution is already in the basin), first as a start at a
+        # solution, then with the adaptive barrier.
         layout = layout_for(s.d_sol, h_max)
         states = node_states(problem, s.controls, s.d_sol, layout, stages, s.nodes())
-        d_re, nu_re, re_status, it, _, violation, nodes = solve_in_box_ms(
-            problem, s.controls, s.d_sol, states, layout, stages, None, 0.01 * search_tol,
-            max_iter,
-        )  # fmt: skip
-        s.iterations += it
+        for from_solution in (True, False):
+            d_re, nu_re, re_status, it, _, violation, nodes = solve_in_box_ms(
+                problem, s.controls, s.d_sol, states, layout, stages, None, 0.01 * search_tol,
+                max_iter, from_solution=from_solution,
+            )  # fmt: skip
+            s.iterations += it
+            if re_status in IPOPT_OK:
+                break
         d_new, nu_new, hess, it, _, _, nstatus = kkt_newton(
             problem, s.controls, d_re, nu_re, fine, stages, tol=tol
         )
