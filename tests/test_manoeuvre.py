@@ -83,12 +83,18 @@ def _balance_case(name: str):
 
 @pytest.mark.heavy
 @pytest.mark.parametrize(
-    "name, target", [("balance_spong_weak", "upright"), ("balance_gymnasium_weak", "catch")]
+    "name, target",
+    [
+        ("balance_spong_weak", "upright"),
+        ("balance_spong_weak", "catch"),
+        ("balance_gymnasium_weak", "catch"),
+    ],
 )
 def test_weak_torque_presets_end_optimal(name, target, tmp_path):
-    """Spong's acrobot with beta = 6 N m to the upright point, the Gymnasium acrobot with
-    beta = 4 N m to the catch set: a PMP-verified strict local minimum, and the saturated LQR
-    balances from its end state."""
+    """Spong's acrobot with beta = 6 N m to the upright point and to the catch set, the
+    Gymnasium acrobot with beta = 4 N m to the catch set: a strict local minimum, its PMP
+    check segment by segment from the multiple-shooting extremal's nodes (one flow left
+    2.5e-7 on Spong's catch), and the saturated LQR balances from its end state."""
     from acrobot_ocp import simulate
     from acrobot_ocp.manoeuvre import optimal_manoeuvre
 
@@ -96,7 +102,8 @@ def test_weak_torque_presets_end_optimal(name, target, tmp_path):
     guess = simulate(problem.replace(target="energy"), balance=False)
     man = optimal_manoeuvre(problem, guess, processes=1)
     assert man.status == "optimal", man.to_dict()["message"]
-    assert man.optimal.pmp.max_residual <= 1e-8
+    assert man.optimal.pmp.max_residual <= 1e-8, man.optimal.pmp.message
+    assert man.optimal.pmp.residuals["continuity"] <= 1e-9
     assert man.optimal.second_order["verdict"] == "strict_local_minimum"
     assert man.time_to_balance is not None and man.time_to_balance >= man.tf
     g = problem.S(man.end_state)

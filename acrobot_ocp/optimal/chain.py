@@ -367,7 +367,21 @@ def _shoot(
     settings: RefineOptions,
     notes: list[str],
 ) -> IndirectSolution:
-    """Indirect shooting from the switching-time costate, else from the direct solution's."""
+    """Indirect shooting: by multiple shooting from the switching-time solution's nodes where
+    the problem shoots multiply (:func:`_ms_horizon`), else, or should that fail, by one flow
+    from the switching-time costate, then from the direct solution's.
+
+    A multiple-shooting extremal carries its nodes, from which the PMP check integrates
+    segment by segment: one flow converges on Spong's weak swing-up to the catch set (2.6 s),
+    but it does not resolve ``H = -1`` there better than 2.5e-7."""
+    if sto.tf > _ms_horizon(problem, starts):
+        ms = shoot_indirect_ms(
+            problem, sto.arc_controls, sto.switch_times, sto.tf, sto.nu, nodes=sto.nodes,
+            h_max=settings.h_max,
+        )  # fmt: skip
+        if ms.success:
+            return ms
+        notes.append(f"{ms.message}; one flow instead")
     ind = shoot_indirect(
         problem, sto.arc_controls, sto.switch_times, sto.tf, lam0_guess, sto.nu,
         h_max=settings.h_max, steps=sto.steps,
@@ -387,16 +401,6 @@ def _shoot(
                          f"from the direct costates: {retry.status}")  # fmt: skip
             if retry.success:
                 ind = retry
-    if not ind.success and sto.tf > _ms_horizon(problem, starts):
-        # One flow cannot resolve the residuals here (see _ms_horizon): shoot multiply, from
-        # the switching-time solution's nodes.
-        ms = shoot_indirect_ms(
-            problem, sto.arc_controls, sto.switch_times, sto.tf, sto.nu, nodes=sto.nodes,
-            h_max=settings.h_max,
-        )  # fmt: skip
-        notes.append(f"single-flow indirect shooting {ind.status}; {ms.message}")
-        if ms.success:
-            ind = ms
     return ind
 
 
