@@ -21,6 +21,9 @@ ROWS = {
     "beta3": ((math.pi, 0.0, 0.5, 0.5), 3.0, 7.609438, 7, 6.148180816637),
     "beta2": ((math.pi, 0.0, 0.5, 0.5), 2.0, 10.382150, 11, 9.327983085521),
     "beta2_case2": ((math.pi, 0.0, 0.0, 1.0), 2.0, 8.937359, 8, 8.645235161033),
+    # An unverified switching-time solution of 9.0048 s was seen here before, from a flow
+    # whose g moved by 1e-5 when its step was halved; no verified optimum below this one.
+    "beta1_case3": ((math.pi, math.pi, 1.0, 1.0), 1.0, 9.814651, 7, 9.308855547771),
 }
 
 

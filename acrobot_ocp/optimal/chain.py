@@ -45,7 +45,7 @@ from .result import (
     SwitchingTimeSolution,
     signature,
 )
-from .search import Archive, SearchSettings, StartSolver, explore, repair
+from .search import Archive, SearchSettings, StartSolver, explore, repairs
 from .second_order import dense_trajectory, second_order_check
 from .starts import Starts, collect_starts
 from .switching import solve_switching_times
@@ -327,22 +327,24 @@ def _polish_best(
         if not sto.success:
             notes.append(f"accurate switching-time solve failed: {sto.message}")
             break
+        ms_nodes = _ms_nodes(problem, sto, starts)
         with clock("indirect"):
             lam0_guess, _ = costate_from_multiplier(problem, sto)
             shoot = partial(_shoot, problem, sto, lam0_guess, direct, starts, settings, notes)
-            out.ind, hessian = checks.side_by_side(shoot, partial(_hessian, problem, sto))
+            if ms_nodes is None:
+                out.ind, hessian = checks.side_by_side(shoot, partial(_hessian, problem, sto))
+            else:  # the reduced Hessian comes from the multiple-shooting problem instead
+                out.ind, hessian = shoot(), None
         with clock("second_order"):
             lam0 = out.ind.lam0 if out.ind.success else lam0_guess
             out.traj = traj = dense_trajectory(
                 problem, sto.arc_controls, sto.durations, lam0, h_max=settings.h_max
             )
-            out.second = second_order_check(
-                problem, sto, traj, hessian=hessian, ms_nodes=_ms_nodes(problem, sto, starts)
-            )
+            out.second = second_order_check(problem, sto, traj, hessian=hessian, ms_nodes=ms_nodes)
         if out.second["verdict"] != "not_extremal":
             break
-        fix = repair(traj)
-        if fix is None:
+        fixes = repairs(traj)
+        if not fixes:
             break
         with clock("search"):
             before = len(archive.optima)
@@ -350,8 +352,8 @@ def _polish_best(
                 problem, settings.h_max, settings.h_search, _ms_horizon(problem, starts)
             )
             with Serial().pool(task, 1) as run:
-                archive.solve([("repair", *fix)], run)
-        notes.append("lam4 had the wrong sign inside an arc: an opposite arc was inserted")
+                archive.solve(fixes, run)
+        notes.append("lam4 had the wrong sign inside an arc: opposite arcs were inserted")
         new_best = archive.best()
         if len(archive.optima) == before or new_best is None or new_best["tf"] >= sto.tf - 1e-9:
             break

@@ -28,6 +28,7 @@ from .result import OptimalTrajectory, SwitchingTimeSolution, signature
 from .switching import solve_switching_times
 
 __all__ = [
+    "NEEDLE",
     "Anchors",
     "Archive",
     "SearchSettings",
@@ -35,7 +36,7 @@ __all__ = [
     "StartSolver",
     "explore",
     "neighbours",
-    "repair",
+    "repairs",
 ]
 
 #: Times ``(k,)`` and states ``(k, nx)`` known near a start's trajectory (see
@@ -308,20 +309,52 @@ def neighbours(
     return out
 
 
-def repair(traj: OptimalTrajectory) -> tuple[list[float], list[float]] | None:
-    """Insert an opposite arc where ``u = -beta sign(lam4)`` fails (a non-extremal optimum)."""
+#: The width of a needle, s: an opposite arc short enough that the start stays near the
+#: target, so that the switching-time solve can grow it (see :func:`repairs`).
+NEEDLE = 1e-3
+
+
+def repairs(traj: OptimalTrajectory) -> list[tuple[str, list[float], list[float]]]:
+    """Starts that insert opposite arcs where ``u = -beta sign(lam4)`` fails (a non-extremal
+    optimum); empty when it holds.
+
+    ``"repair"`` fills the first arc's wrong-signed samples with the opposite control;
+    ``"needles"`` inserts an opposite arc of :data:`NEEDLE` s into every arc with a wrong-signed
+    run, where ``|lam4|`` is largest on its longest run (a needle variation, the first-order
+    descent direction of PMP). On Spong's acrobot at ``beta = 0.5`` (10.8 s, two wrong-signed
+    runs) the filled run moved the final state so far that the solve ran to its iteration cap,
+    and the needles converged to 10.441 s.
+    """
     bad = np.sign(traj.s_a) == np.sign(traj.u)
     bad &= np.abs(traj.s_a) > 1e-9 * max(float(np.max(np.abs(traj.s_a))), 1e-300)
     if not bad.any():
-        return None
-    i = int(np.nonzero(bad)[0][0])
-    k = int(traj.arc_index[i])
-    run = np.nonzero(bad & (traj.arc_index == k))[0]
-    ta, tb = float(traj.t[run[0]]), float(traj.t[run[-1]])
-    t0, t1, u = traj.arcs[k]
-    tb = max(tb, ta + 1e-3 * (t1 - t0))
+        return []
     controls = [a[2] for a in traj.arcs]
     durations = [a[1] - a[0] for a in traj.arcs]
-    new_u = [*controls[:k], u, -u, u, *controls[k + 1 :]]
-    new_d = [*durations[:k], max(ta - t0, 1e-6), tb - ta, max(t1 - tb, 1e-6), *durations[k + 1 :]]
-    return new_u, new_d
+    idx = np.nonzero(bad)[0]
+    k = int(traj.arc_index[idx[0]])
+    inside = np.nonzero(bad & (traj.arc_index == k))[0]
+    ta, tb = float(traj.t[inside[0]]), float(traj.t[inside[-1]])
+    t0, t1, u = traj.arcs[k]
+    tb = max(tb, ta + 1e-3 * (t1 - t0))
+    filled = (
+        [*controls[:k], u, -u, u, *controls[k + 1 :]],
+        [*durations[:k], max(ta - t0, 1e-6), tb - ta, max(t1 - tb, 1e-6), *durations[k + 1 :]],
+    )
+    cuts = (np.diff(idx) > 1) | (np.diff(traj.arc_index[idx]) != 0)
+    runs = np.split(idx, np.nonzero(cuts)[0] + 1)
+    needle_u: list[float] = []
+    needle_d: list[float] = []
+    for k, (t0, t1, u) in enumerate(traj.arcs):
+        own = [r for r in runs if traj.arc_index[r[0]] == k]
+        width = min(NEEDLE, 0.1 * (t1 - t0))
+        if not own or width <= 0.0:
+            needle_u.append(u)
+            needle_d.append(t1 - t0)
+            continue
+        run = max(own, key=len)
+        tm = float(traj.t[run[np.argmax(np.abs(traj.s_a[run]))]])
+        tm = min(max(tm, t0 + width), t1 - width)
+        needle_u += [u, -u, u]
+        needle_d += [tm - t0 - 0.5 * width, width, t1 - tm - 0.5 * width]
+    return [("repair", *filled), ("needles", needle_u, needle_d)]
