@@ -49,8 +49,8 @@ def test_a_weak_map_point_ends_ok():
     """Point 1 of the weak map (``beta = 1.5``, 12.6 s): with four RK4 steps per interval the
     direct solve failed from the feedback start and even from the optimum (the grid's flow
     was another one near the surface); with the substeps sized by the warm start the
-    comparison ends ``ok``, with ``tf_optimal <= tf_direct <= tf_feedback``. (The optimum's
-    PMP residual, 1.2e-7, is above issue 15's 1e-8: not this test's subject.)"""
+    comparison ends ``ok``, with ``tf_optimal <= tf_direct <= tf_feedback``, and the optimum
+    passes the PMP check at 1e-8 segment by segment (one flow from ``z0`` left 1.2e-7)."""
     from acrobot_ocp.compare import compare_case
     from acrobot_ocp.ocp import RK4
 
@@ -62,4 +62,6 @@ def test_a_weak_map_point_ends_ok():
     assert case.direct.stats["method"] in (repr(RK4(substeps=8)), repr(RK4(substeps=16)))
     assert case.optimal.status == "optimal", case.optimal.message
     assert case.optimal.tf <= case.direct.tf <= case.feedback.tf
+    pmp = case.optimal.pmp
+    assert pmp is not None and pmp.max_residual <= 1e-8, pmp.message if pmp else None
     assert case.optimal.tf <= 11.581975403916 + 1e-9  # the best optimum known, or a better one
