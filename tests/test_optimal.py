@@ -555,3 +555,34 @@ def test_random20_every_case_completes():
         assert res.message
         if math.isfinite(fb.tf) and res.status != "failed":
             assert res.tf <= fb.tf + 1e-9, (problem.name, res.message)
+
+
+def test_repairs_fill_the_first_wrong_run_and_put_needles_in_every_wrong_arc():
+    """Three arcs ``+ - +`` over 3 s; ``lam4`` has the control's own sign (wrong) on
+    [0.2, 0.4] in arc 0 and on [2.5, 2.7] in arc 2. The filled repair turns the first run into
+    an opposite arc; the needles put a 1 ms opposite arc at the largest ``|lam4|`` of each
+    wrong run. Both keep the horizon; an extremal gets no repair."""
+    from types import SimpleNamespace
+
+    from acrobot_ocp.optimal.search import NEEDLE, repairs
+
+    t = np.linspace(0.0, 3.0, 3001)
+    arc_index = np.minimum((t // 1.0).astype(int), 2)
+    u = np.where(arc_index == 1, -1.0, 1.0)
+    s_a = -u * 1.0  # the extremal's sign: u = -sign(s_a)
+    wrong0 = (t >= 0.2) & (t <= 0.4)
+    wrong2 = (t >= 2.5) & (t <= 2.7)
+    s_a = np.where(wrong0, 0.5 - np.abs(t - 0.3), s_a)
+    s_a = np.where(wrong2, 0.5 - np.abs(t - 2.65), s_a)
+    arcs = ((0.0, 1.0, 1.0), (1.0, 2.0, -1.0), (2.0, 3.0, 1.0))
+    traj = SimpleNamespace(t=t, u=u, s_a=s_a, arc_index=arc_index, arcs=arcs)
+    (name_a, u_a, d_a), (name_b, u_b, d_b) = repairs(traj)
+    assert (name_a, name_b) == ("repair", "needles")
+    assert u_a == [1.0, -1.0, 1.0, -1.0, 1.0]
+    np.testing.assert_allclose(d_a[:3], [0.2, 0.2, 0.6], atol=1e-9)
+    assert u_b == [1.0, -1.0, 1.0, -1.0, 1.0, -1.0, 1.0]
+    half = NEEDLE / 2
+    expected = [0.3 - half, NEEDLE, 0.7 - half, 1.0, 0.65 - half, NEEDLE, 0.35 - half]
+    np.testing.assert_allclose(d_b, expected, atol=1e-9)
+    assert sum(d_a) == pytest.approx(3.0) and sum(d_b) == pytest.approx(3.0)
+    assert repairs(SimpleNamespace(t=t, u=u, s_a=-u, arc_index=arc_index, arcs=arcs)) == []
