@@ -448,6 +448,33 @@ def _verdict(
     return status, satisfied, message
 
 
+def _costate_stage(
+    problem: Problem, arcs: ControlArcs, sw: _Switches, tol: float, rtol: float, atol: float
+) -> tuple[_Terminal, _Extremal, str, dict[str, float], tuple[Any, Any, Any]] | PMPReport:
+    """The terminal costate and the extremal: segment by segment from a candidate's nodes,
+    else one flow; what it was, its extra residuals and the multiplier comparison (one flow
+    only). A report when an integration failed or ``lam(tf)`` is undefined."""
+    nx = int(problem.model.nx)
+    if arcs.nodes is not None:
+        seg = propagate_segments(problem, arcs, rtol=rtol, atol=atol)
+        if not seg.success:
+            return empty_report(problem, arcs, "integration_failed", seg.message, tol)
+        term, miss = _terminal_costate(problem, seg.z_ends[-1, 1], seg.lam_ends[-1, 1],
+                                       float(sw.controls[-1]))  # fmt: skip
+        extra = {"continuity": max(seg.defect_z, seg.defect_lam), "transversality": miss}
+        how = f"{seg.segments} segments integrated from the candidate's own nodes"
+        return term, _along_segments(seg, nx), how, extra, (None, None, None)
+    flow = propagate(problem, arcs, rtol=rtol, atol=atol)
+    if not flow.success:
+        return empty_report(problem, arcs, "integration_failed", flow.message, tol)
+    single = _transversality(problem, arcs, flow, sw, tol)
+    if isinstance(single, PMPReport):
+        return single
+    b = np.asarray(problem.model.b, dtype=float)
+    comparison = _costate_comparison(arcs, flow, single.lam_tf, nx)
+    return single, _along_flow(flow, single.lam_tf, b), "", {}, comparison
+
+
 def verify(
     problem: Problem,
     trajectory_or_result: object,
@@ -502,23 +529,16 @@ def verify(
     ``s_a(t_si) (u+ - u-)``), and the Theorem-4 inner products are
     ``<alpha, Phi(t_si, tf)^T b> = s_a(t_si) / s_a(tf)``, reported as cosines.
 
-    A candidate extremal that carries its state and costate at the start of every shooting
-    segment (``ControlArcs.nodes``: an ``OptimalResult`` whose answer is a converged
-    multiple-shooting indirect solution) is checked segment by segment
-    (:func:`~acrobot_ocp.pmp.segments.propagate_segments`): one flow over a long chaotic
-    horizon amplifies the integrator's round-off beyond any tolerance, and the costate brought
-    back from ``tf`` grows in the directions the extremal's does not. The costate is then the
-    candidate's; ``lam(tf)`` is its last segment's end, ``nu`` the least-squares multiplier of
-    ``lam(tf) = (dg/dz)^T nu``, and two more residuals enter: ``continuity`` (the largest
-    defect between a segment's end and the next node, relative to ``max(1, |z|)`` and
-    ``max(1, max |lam|)``) and ``transversality`` (``|lam(tf) - (dg/dz)^T nu| / |lam(tf)|``,
-    zero when ``lam(tf)`` is free, as at the upright point). The multiplier costates of a
-    direct solution are compared only along one flow.
+    A candidate that carries its nodes (``ControlArcs.nodes``: a multiple-shooting indirect
+    answer) is integrated segment by segment from them (:mod:`~acrobot_ocp.pmp.segments`):
+    one flow over a long chaotic horizon amplifies round-off beyond any tolerance. The costate
+    is then the candidate's, ``nu`` the least-squares multiplier, and ``continuity`` (the
+    largest node defect) and ``transversality`` (``|lam(tf) - (dg/dz)^T nu| / |lam(tf)|``)
+    join the residuals.
     """
     if not (math.isfinite(tol) and tol > 0.0):
         raise ValueError(f"tol must be a positive finite number, got {tol!r}")
     arcs = as_arcs(problem, trajectory_or_result)
-    nx = int(problem.model.nx)
     if not arcs.arcs or arcs.tf - arcs.t0 <= 1e-12 * max(1.0, abs(arcs.tf)):
         msg = (
             f"too short: the control has {len(arcs.arcs)} arc(s) of total length "
@@ -526,27 +546,11 @@ def verify(
         )
         return empty_report(problem, arcs, "too_short", msg, tol)
     sw = _switches(arcs, float(problem.beta), bang_tol)
+    costate = _costate_stage(problem, arcs, sw, tol, rtol, atol)
+    if isinstance(costate, PMPReport):
+        return costate
+    term, ext, how, extra, (rel_diff, c_scale, rel_diff_scaled) = costate
     b = np.asarray(problem.model.b, dtype=float)
-    extra: dict[str, float] = {}
-    rel_diff = c_scale = rel_diff_scaled = None
-    if arcs.nodes is not None:
-        seg = propagate_segments(problem, arcs, rtol=rtol, atol=atol)
-        if not seg.success:
-            return empty_report(problem, arcs, "integration_failed", seg.message, tol)
-        term, miss = _terminal_costate(problem, seg.z_ends[-1, 1], seg.lam_ends[-1, 1],
-                                       float(sw.controls[-1]))  # fmt: skip
-        ext = _along_segments(seg, nx)
-        extra = {"continuity": max(seg.defect_z, seg.defect_lam), "transversality": miss}
-        how = f"{seg.segments} segments integrated from the candidate's own nodes"
-    else:
-        flow = propagate(problem, arcs, rtol=rtol, atol=atol)
-        if not flow.success:
-            return empty_report(problem, arcs, "integration_failed", flow.message, tol)
-        single = _transversality(problem, arcs, flow, sw, tol)
-        if isinstance(single, PMPReport):
-            return single
-        term, ext, how = single, _along_flow(flow, single.lam_tf, b), ""
-        rel_diff, c_scale, rel_diff_scaled = _costate_comparison(arcs, flow, term.lam_tf, nx)
     smp = _samples(problem, arcs, ext, n_samples)
     chk = _switching_checks(problem, arcs, ext, sw, term, smp, bang_tol)
     residuals = _residuals(sw, term, chk) | extra
