@@ -83,3 +83,21 @@ class Table1Chain:
 @pytest.fixture(scope="session")
 def table1_chain() -> Table1Chain:
     return Table1Chain()
+
+
+@pytest.fixture(scope="session")
+def case2_switching_times():
+    """Table I case 2 and its switching-time optimum from the energy law's arcs (single
+    shooting, 4.41 s), shared by the multiple-shooting and segment-check tests."""
+    import math
+
+    from acrobot_ocp import load_problem
+    from acrobot_ocp.optimal import solve_switching_times
+    from acrobot_ocp.simulate import simulate
+    from acrobot_ocp.structure import structure_from_trajectory
+
+    problem = load_problem("table1_case2.toml")
+    fb = structure_from_trajectory(simulate(problem))
+    sto = solve_switching_times(problem, fb.arc_controls, fb.durations, ms_horizon=math.inf)
+    assert sto.status == "converged", sto.message
+    return problem, sto

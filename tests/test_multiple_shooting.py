@@ -111,14 +111,11 @@ def test_halved_steps_of_a_multiple_shooting_answer_move_tf_as_single_shooting_s
 
 
 @pytest.fixture(scope="module")
-def case2_optimum():
+def case2_optimum(case2_switching_times):
     """Table I case 2's switching-time optimum (single shooting, 4.41 s) and its costate."""
     from acrobot_ocp.optimal import costate_from_multiplier
 
-    problem = load_problem("table1_case2.toml")
-    fb = structure_from_trajectory(simulate(problem))
-    sto = solve_switching_times(problem, fb.arc_controls, fb.durations, ms_horizon=math.inf)
-    assert sto.status == "converged", sto.message
+    problem, sto = case2_switching_times
     return problem, sto, costate_from_multiplier(problem, sto)[0]
 
 

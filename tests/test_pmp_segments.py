@@ -4,17 +4,14 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 import pytest
 
-from acrobot_ocp import Problem, load_problem
+from acrobot_ocp import Problem
 from acrobot_ocp.dynamics import make_acrobot
-from acrobot_ocp.optimal import shoot_indirect_ms, solve_switching_times
+from acrobot_ocp.optimal import shoot_indirect_ms
 from acrobot_ocp.pmp import ControlArcs, ExtremalNodes, propagate_segments, verify
-from acrobot_ocp.simulate import simulate
-from acrobot_ocp.structure import structure_from_trajectory
 
 #: Weak-map point 0 (paper model, beta = 1, eps = 0.1): the optimum takes 18.7054345730 s
 #: over 18 arcs; the switch times to 1e-8 s, from which Newton finds it again.
@@ -38,12 +35,9 @@ def _candidate(problem: Problem, ind) -> ControlArcs:
 
 
 @pytest.fixture(scope="module")
-def case2():
+def case2(case2_switching_times):
     """Table I case 2's extremal by multiple-shooting Newton (4.41 s, 10 segments)."""
-    problem = load_problem("table1_case2.toml")
-    fb = structure_from_trajectory(simulate(problem))
-    sto = solve_switching_times(problem, fb.arc_controls, fb.durations, ms_horizon=math.inf)
-    assert sto.status == "converged", sto.message
+    problem, sto = case2_switching_times
     ind = shoot_indirect_ms(problem, sto.arc_controls, sto.switch_times, sto.tf, sto.nu)
     assert ind.success, ind.message
     return problem, ind
