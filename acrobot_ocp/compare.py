@@ -416,16 +416,31 @@ def _retry_direct(
     """Re-solve a failed direct NLP from the optimal solution, which starts IPOPT next to the
     grid's own optimum (the feedback start lies outside IPOPT's reach on 20 of the gap map's
     400 points). That optimum lies above the exact tf (switches fall inside intervals), hence
-    the bound with slack."""
+    the bound with slack. If that fails too, the retry runs once more on twice its grid.
+
+    Notes
+    -----
+    On a long horizon the optimal trajectory sampled on the grid is not a grid trajectory:
+    the interval that holds a switch carries the mean control, and over 9 to 19 s of chaotic
+    flow that defect of about 1e-3 leaves no grid trajectory near the start (IPOPT reports
+    local infeasibility even inside a box of 0.1 around it). Twice the intervals quarter the
+    defect; on the weak map this solved two of five failed retries.
+    """
     failed = direct.message if direct is not None else "no direct solution"
     tf_max = 1.1 * float(optimal.tf)
     if feedback is not None and feedback.success:
         tf_max = max(float(feedback.tf), tf_max)
     n_failures = len(stages.failures)
-    retry = stages.run(
-        "direct",
-        lambda: solve_min_time(problem, guess=optimal.trajectory, N=N, tf_max=tf_max),
-    )
+    grid, retry, tried = N, None, []
+    for _ in range(2):
+        retry = stages.run(
+            "direct",
+            partial(solve_min_time, problem, guess=optimal.trajectory, N=grid, tf_max=tf_max),
+        )
+        if retry is None or retry.success:
+            break
+        tried.append(f"N={retry.N}: {retry.message}")
+        grid = 2 * retry.N
     notes = [f.replace("direct raised", "direct retry from the optimal solution raised")
              for f in stages.failures[n_failures:]]  # fmt: skip
     del stages.failures[n_failures:]
@@ -434,8 +449,8 @@ def _retry_direct(
         if feedback is not None and feedback.success and retry.tf > feedback.tf:
             notes.append(f"the grid's optimum ({retry.tf:.6g} s) is slower than the feedback law")
         return retry, notes
-    if retry is not None:
-        notes.append(f"direct retry from the optimal solution failed too: {retry.message}")
+    if tried:
+        notes.append(f"direct retry from the optimal solution failed too: {'; '.join(tried)}")
     return direct, notes
 
 
