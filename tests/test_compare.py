@@ -139,6 +139,37 @@ def test_failed_direct_start_is_retried_from_the_optimal_solution(monkeypatch):
     assert case.optimal.tf < case.direct.tf
 
 
+@pytest.mark.parametrize("finer_solves", [True, False])
+def test_a_failed_retry_runs_once_more_on_twice_its_grid(monkeypatch, finer_solves):
+    """The feedback start and the retry from the optimal solution fail (one IPOPT iteration);
+    the retry then runs on twice its grid. When that solves, it is the direct answer; when it
+    fails too, the message names both retries and the case is not ``ok``."""
+    import acrobot_ocp.compare as compare
+
+    original = compare.solve_min_time
+    grids = []
+
+    def only_the_finer_retry_solves(problem, *, guess, N, **kwargs):
+        grids.append((type(guess).__name__, N))
+        if len(grids) < 3 or not finer_solves:
+            kwargs.update(max_iter=1, fallback=False)
+        return original(problem, guess=guess, N=N, **kwargs)
+
+    monkeypatch.setattr(compare, "solve_min_time", only_the_finer_retry_solves)
+    case = compare_case(load_problem("table1_case3.toml"))
+    assert grids == [("Trajectory", 100), ("OptimalTrajectory", 100), ("OptimalTrajectory", 200)]
+    if finer_solves:
+        assert case.status == "ok" and case.direct.success and case.direct.N == 200
+        assert "direct: solved from the optimal solution" in case.message
+        # The finer grid's optimum lies closer to the exact 2.3948819011 s than N = 100's.
+        assert case.optimal.tf < case.direct.tf < 2.394985
+    else:
+        assert case.status != "ok" and not case.direct.success
+        assert "direct retry from the optimal solution failed too: N=100: " in case.message
+        assert "; N=200: " in case.message
+        assert case.summary()["tf_optimal"] == pytest.approx(2.3948819011, abs=1e-8)
+
+
 def test_a_stage_that_raises_is_recorded_not_raised(monkeypatch):
     """``compare_case`` promises failures as data: a stage's exception ends in the message."""
     import acrobot_ocp.compare as compare
