@@ -346,6 +346,10 @@ class Comparison:
 #: law fails and so gives no feasible time: a generous default; a problem's ``[direct]
 #: tf_max`` wins.
 CONSTANT_START_TF_MAX = 20.0
+#: Relative margin by which a direct solution must beat the optimum before the optimal
+#: chain runs again from it: more than the grid's own error in ``tf`` (its RK4 flow and the
+#: switches inside intervals; Table I case 3's grid optimum lies 4e-5 above the exact one).
+GRID_SLACK = 1e-3
 
 
 def _attempt(stage: str, fn: Callable[[], Any]) -> tuple[Any, str | None, float]:
@@ -454,6 +458,39 @@ def _retry_direct(
     return direct, notes
 
 
+def _refine_again(
+    problem: Problem,
+    stages: _Stages,
+    feedback: Any,
+    direct: Any,
+    optimal: Any,
+    seed: int,
+    notes: list[str],
+) -> Any:
+    """The optimal chain once more, from a retried direct solution faster than its optimum.
+
+    A grid trajectory is an admissible control, so a direct solution below the optimum's
+    time (by more than the grid's integration error) shows that optimum to be a worse local
+    one; its structure is then the better start. The new optimum is kept when it is faster
+    (``notes`` says so); when it is not, the case is not ``ok`` (a failure of ``stages``).
+    """
+    if direct is None or not direct.success or direct.tf >= optimal.tf * (1.0 - GRID_SLACK):
+        return optimal
+    fb = feedback if feedback is not None and feedback.success else None
+    again = stages.run("optimal", lambda: refine(problem, direct, feedback=fb, seed=seed))
+    if again is not None and again.success and again.tf < optimal.tf:
+        notes.append(
+            f"optimal: refined again from the retried direct solution ({direct.tf:.6g} s), "
+            f"which beat the first optimum ({optimal.tf:.10g} s)"
+        )
+        return again
+    stages.failures.append(
+        f"optimal: the retried direct solution ({direct.tf:.6g} s) beats the optimum found "
+        f"({optimal.tf:.10g} s), and the chain from it found no faster one"
+    )
+    return optimal
+
+
 def compare_case(problem: Problem, *, N: int | None = None, seed: int = 0) -> CaseComparison:
     """Run feedback → PMP check → direct → optimal on one problem.
 
@@ -473,6 +510,9 @@ def compare_case(problem: Problem, *, N: int | None = None, seed: int = 0) -> Ca
         raised leaves ``None`` in its field. When the feedback law does not reach the
         surface, the direct and optimal problems, which are well posed without it, are still
         attempted: the direct one from a constant start (see :data:`CONSTANT_START_TF_MAX`).
+        A direct solve that fails from the feedback start is retried from the optimal
+        solution; a retried solution faster than the optimum starts the optimal chain again
+        (see :data:`GRID_SLACK`).
     """
     return _last_stages(_first_stages(problem, N), problem, seed)
 
@@ -527,6 +567,7 @@ def _last_stages(first: _FirstStages, problem: Problem, seed: int) -> CaseCompar
     direct_ok = direct is not None and direct.success
     if not direct_ok and optimal is not None and optimal.success and optimal.trajectory is not None:
         direct, notes = _retry_direct(problem, stages, feedback, direct, optimal, N)
+        optimal = _refine_again(problem, stages, feedback, direct, optimal, seed, notes)
     problems = list(stages.failures)
     for stage, result in (("feedback", feedback), ("direct", direct), ("optimal", optimal)):
         if result is not None and not result.success:

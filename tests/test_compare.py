@@ -170,6 +170,50 @@ def test_a_failed_retry_runs_once_more_on_twice_its_grid(monkeypatch, finer_solv
         assert case.summary()["tf_optimal"] == pytest.approx(2.3948819011, abs=1e-8)
 
 
+@pytest.mark.parametrize("again_faster", [True, False])
+def test_a_retried_direct_solution_faster_than_the_optimum_seeds_the_chain_again(
+    monkeypatch, again_faster
+):
+    """The first optimum is made 0.1 s slower than it is (a worse local optimum, as on weak
+    map point 42, 17.619 s against a grid optimum of 17.473 s); the direct retry from it then
+    finds the faster grid optimum, and the chain runs again from that solution. When the
+    second chain finds a faster optimum it is the answer; when not, the first stays and the
+    case is not ``ok``."""
+    import dataclasses
+
+    import acrobot_ocp.compare as compare
+
+    original_solve, original_refine = compare.solve_min_time, compare.refine
+    seeds = []
+
+    def feedback_start_fails(problem, *, guess, N, **kwargs):
+        if type(guess).__name__ == "Trajectory":
+            kwargs.update(max_iter=1, fallback=False)
+        return original_solve(problem, guess=guess, N=N, **kwargs)
+
+    def worse_first(problem, direct, **kwargs):
+        seeds.append(direct.success)
+        result = original_refine(problem, direct, **kwargs)
+        if len(seeds) == 1 or not again_faster:
+            return dataclasses.replace(result, tf=result.tf + 0.1)
+        return result
+
+    monkeypatch.setattr(compare, "solve_min_time", feedback_start_fails)
+    monkeypatch.setattr(compare, "refine", worse_first)
+    case = compare_case(load_problem("table1_case3.toml"))
+    assert seeds == [False, True]  # the failed direct first, then the retried one
+    assert case.direct.success and case.direct.tf == pytest.approx(2.394985, abs=1e-6)
+    if again_faster:
+        assert case.status == "ok"
+        assert case.optimal.tf == pytest.approx(2.3948819011, abs=1e-8)
+        assert case.optimal.tf <= case.direct.tf
+        assert "optimal: refined again from the retried direct solution" in case.message
+    else:
+        assert case.optimal.tf == pytest.approx(2.4948819011, abs=1e-8)
+        assert case.status == "partial"
+        assert "the chain from it found no faster one" in case.message
+
+
 def test_a_stage_that_raises_is_recorded_not_raised(monkeypatch):
     """``compare_case`` promises failures as data: a stage's exception ends in the message."""
     import acrobot_ocp.compare as compare
