@@ -32,6 +32,7 @@ from .simulate import Trajectory, simulate
 
 __all__ = [
     "CONSTANT_START_TF_MAX",
+    "GRID_SLACK",
     "SUMMARY_COLUMNS",
     "CaseComparison",
     "Comparison",
@@ -427,8 +428,9 @@ def _retry_direct(
     On a long horizon the optimal trajectory sampled on the grid is not a grid trajectory:
     the interval that holds a switch carries the mean control, and over 9 to 19 s of chaotic
     flow that defect of about 1e-3 leaves no grid trajectory near the start (IPOPT reports
-    local infeasibility even inside a box of 0.1 around it). Twice the intervals quarter the
-    defect; on the weak map this solved two of five failed retries.
+    local infeasibility even inside a box of 0.1 around it). On weak-map point 44 twice the
+    intervals cut the defect from 7e-4 to 9e-5 of the state scale; on the weak map the finer
+    retry solved two of five failed retries.
     """
     failed = direct.message if direct is not None else "no direct solution"
     tf_max = 1.1 * float(optimal.tf)
