@@ -425,12 +425,13 @@ def _retry_direct(
 
     Notes
     -----
-    On a long horizon the optimal trajectory sampled on the grid is not a grid trajectory:
-    the interval that holds a switch carries the mean control, and over 9 to 19 s of chaotic
-    flow that defect of about 1e-3 leaves no grid trajectory near the start (IPOPT reports
-    local infeasibility even inside a box of 0.1 around it). On weak-map point 44 twice the
-    intervals cut the defect from 7e-4 to 9e-5 of the state scale; on the weak map the finer
-    retry solved two of five failed retries.
+    On a long horizon a trajectory sampled on the grid (the optimal one, or the feedback
+    law's) is not a grid trajectory: the interval that holds a switch carries the mean
+    control, and RK4 errs by about as much. On weak-map point 44 (9.2 s, N = 110) that
+    defect is 7e-4 of the state scale, the chaotic flow amplifies it to 1 over the horizon,
+    and from the feedback start IPOPT reports local infeasibility even inside a box of 0.1
+    around it. Twice the intervals cut the defect to 9e-5; on the weak map the finer retry
+    solved two of five failed retries.
     """
     failed = direct.message if direct is not None else "no direct solution"
     tf_max = 1.1 * float(optimal.tf)
