@@ -49,8 +49,10 @@ TABLE1 = ROOT / "problems" / "table1.toml"
 
 
 def _cli() -> list[str]:
+    """The installed ``acrobot-ocp``, else this interpreter on the CLI's ``main`` (its return
+    value is the exit status, which the input-error row needs)."""
     exe = shutil.which("acrobot-ocp")
-    return [exe] if exe else [sys.executable, "-c", "from acrobot_ocp.cli import main; main()"]
+    return [exe] if exe else [sys.executable, "-m", "acrobot_ocp.cli"]
 
 
 def _run(
