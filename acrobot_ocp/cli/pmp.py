@@ -74,7 +74,7 @@ def run_verify(args: argparse.Namespace, session: Session) -> int:
         from .solve import check_not_reached
 
         check_not_reached(problem)
-    from ..compare import pmp_dict
+    from ..comparison import pmp_dict
     from ..pmp import verify
 
     session.settings = {"tol": args.tol, "method": args.method}
@@ -187,7 +187,7 @@ def run_table1(args: argparse.Namespace, session: Session) -> int:
     problems = load_problems([args.suite])
     from tabulate import tabulate
 
-    from ..compare import pmp_dict
+    from ..comparison import pmp_dict
     from ..pmp import verify
 
     session.settings = {"tol": args.tol}

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
-from ..compare import SUMMARY_COLUMNS
+from ..comparison import SUMMARY_COLUMNS
 from ..problem import Problem
 
 if TYPE_CHECKING:

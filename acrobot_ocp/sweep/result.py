@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from ..compare import gap_census
+from ..comparison import gap_census
 from .spec import SweepSpec, load_sweep_spec, sweep_spec_from_dict
 from .table import RESULTS_FILE, SPEC_FILE, read_table, records_from_rows
 
