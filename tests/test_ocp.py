@@ -83,15 +83,15 @@ def _reference_nlp(model, N: int, substeps: int, eps: float):
     f, b = model.casadi["f"], ca.DM(model.b)
     s, zs, v = ca.SX.sym("s"), ca.SX.sym("zs", nx, N + 1), ca.SX.sym("v", N)
     z0, beta, e, T_ref = ca.SX.sym("z0", nx), ca.SX.sym("beta"), ca.SX.sym("eps"), ca.SX.sym("T")
-    D, rho = ca.SX.sym("D", nx), ca.SX.sym("rho")
+    D, rho, c = ca.SX.sym("D", nx), ca.SX.sym("rho"), ca.SX.sym("c", N)
     Z = ca.diag(D) @ zs
-    h = T_ref * s / N
     rows = [(Z[:, 0] - z0) / D]
     for k in range(N):
+        h = T_ref * s * c[k]
         rows.append((_rk4_step(f, b, Z[:, k], beta * v[k], h, substeps) - Z[:, k + 1]) / D)
     g = ca.vertcat(*rows, model.terminal_function(eps)(Z[:, N]))
     w = ca.vertcat(s, ca.vec(zs), v)
-    p = ca.vertcat(z0, beta, e, T_ref, D, rho)
+    p = ca.vertcat(z0, beta, e, T_ref, D, rho, c)
     J = s + rho * ca.sumsqr(v) / N
     lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.shape[0])
     hess = ca.triu(ca.hessian(lam_f * J + ca.dot(lam_g, g), w)[0])
@@ -101,7 +101,8 @@ def _reference_nlp(model, N: int, substeps: int, eps: float):
 @pytest.mark.parametrize("which", ["acrobot", "double_integrator"])
 def test_assembled_derivatives_match_casadi_ad(which: str) -> None:
     """The per-interval Jacobian and Hessian blocks, mapped and assembled, equal CasADi's AD of
-    the whole NLP (random point, random multipliers; terminal with ng = 1 and ng = 2)."""
+    the whole NLP (random point, random multipliers, a non-uniform grid; terminal with ng = 1
+    and ng = 2)."""
     import casadi as ca
 
     from acrobot_ocp.dynamics import make_acrobot
@@ -117,7 +118,9 @@ def test_assembled_derivatives_match_casadi_ad(which: str) -> None:
     nx = model.nx
     w = rng.normal(size=1 + nx * (N + 1) + N)
     w[0] = 0.9
-    p = np.concatenate([rng.normal(size=nx), [4.0, eps, 1.3], 1.0 + rng.random(nx), [0.3]])
+    c = 0.5 + rng.random(N)
+    c /= c.sum()
+    p = np.concatenate([rng.normal(size=nx), [4.0, eps, 1.3], 1.0 + rng.random(nx), [0.3], c])
     lam_g = rng.normal(size=ref.size1_in(3))
     g_ref, jac_ref, hess_ref = (np.array(ca.densify(x)) for x in ref(w, p, 0.7, lam_g))
     g, jac = built.solver.get_function("nlp_jac_g")(w, p)
@@ -481,3 +484,91 @@ def test_a_long_swing_up_converges_from_the_energy_law() -> None:
     assert r.N == 180
     assert 18.7054345730 < r.tf < feedback.tf
     assert r.stats["max_defect"] < 1e-8 and abs(problem.S(r.z_nodes[-1])) < 1e-8
+
+
+# ------------------------------------------------------------------- grids on the switches
+@pytest.mark.parametrize(
+    ("knots", "N"),
+    [((0.1, 0.35, 0.5, 0.9), 20), ((0.3,), 7), ((0.5, 0.5 + 1e-4, 0.8), 40), ((), 10)],
+)
+def test_a_knot_grid_has_a_node_on_every_knot(knots, N) -> None:
+    """``N`` increasing intervals from 0 to 1, a node on every knot (one of two knots closer
+    than a quarter of a uniform interval dropped), no interval much longer than uniform."""
+    from acrobot_ocp.ocp.warmstart import knot_grid
+
+    grid = knot_grid(np.array(knots), N)
+    assert grid.shape == (N + 1,) and grid[0] == 0.0 and grid[-1] == 1.0
+    assert np.all(np.diff(grid) > 0.0)
+    kept = [k for i, k in enumerate(knots) if i == 0 or k - knots[i - 1] > 0.25 / N]
+    assert all(np.min(np.abs(grid - k)) < 1e-15 for k in kept)
+    assert np.max(np.diff(grid)) < 2.0 / N
+
+
+def test_more_knots_than_intervals_give_a_uniform_grid() -> None:
+    from acrobot_ocp.ocp.warmstart import knot_grid, uniform_grid
+
+    assert np.array_equal(knot_grid(np.linspace(0.05, 0.95, 12), 10), uniform_grid(10))
+
+
+def test_the_switches_of_a_grid_control_are_where_its_means_put_them() -> None:
+    """A bang-bang control sampled on a grid, with switches inside intervals: the switch times
+    recovered from the interval means are exact."""
+    from acrobot_ocp.ocp.warmstart import Guess, switch_knots
+
+    tf, N, beta = 2.0, 10, 3.0
+    switches = (0.53, 1.2, 1.61)  # inside intervals 2 and 8, and on the node 1.2
+    arcs = [(0.0, 0.53, beta), (0.53, 1.2, -beta), (1.2, 1.61, beta), (1.61, tf, -beta)]
+    edges = np.linspace(0.0, tf, N + 1)
+    u = np.zeros(N)
+    for t0, t1, v in arcs:
+        u += (np.clip(edges[1:], t0, t1) - np.clip(edges[:-1], t0, t1)) * v
+    u /= np.diff(edges)
+    guess = Guess(tf, np.zeros((N + 1, 2)), u)
+    assert np.allclose(switch_knots(guess) * tf, switches, atol=1e-12)
+
+
+def test_a_long_swing_up_warm_start_switches_on_its_nodes() -> None:
+    """Weak-map point 0 (``beta = 1``, 18 arcs): on its grid the energy law's warm start is on a
+    bound on every interval (a uniform grid holds 17 means between the bounds), and the
+    grid is the one the direct solve reports its nodes on."""
+    from acrobot_ocp.dynamics import make_acrobot
+    from acrobot_ocp.ocp.warmstart import guess_from, knot_grid, switch_knots
+    from acrobot_ocp.simulate import simulate
+
+    problem = Problem(make_acrobot(), np.array(WEAK_Z0), beta=1.0, eps=0.1)
+    feedback = simulate(problem).energy_phase()
+    knots = switch_knots(feedback)
+    assert knots.size == 17
+    assert np.allclose(knots * feedback.tf, feedback.switch_times, atol=1e-12)
+    grid = knot_grid(knots, 180)
+    aligned = guess_from(feedback, problem, 180, grid)
+    assert np.allclose(np.abs(aligned.u), 1.0, atol=1e-12)
+    uniform = guess_from(feedback, problem, 180)
+    assert np.count_nonzero(np.abs(uniform.u) < 1.0 - 1e-9) == 17
+    assert np.allclose(aligned.nodes, grid * feedback.tf)
+
+
+#: Weak-map point 44 (``beta = 2``): the energy law takes 9.22 s with 10 switches.
+POINT44_Z0 = (3.512910995631861, 0.24793006762782804, -0.2917359830156987, 0.4504308752039421)
+
+
+def test_a_long_swing_up_solves_on_the_switches_of_the_energy_law() -> None:
+    """Weak-map point 44, from the energy law: on the grid with a node on each of its 10
+    switches the direct solve converges, below the energy law's time, with its nodes on that
+    grid; ``align_switches = False`` keeps the grid uniform."""
+    from acrobot_ocp.dynamics import make_acrobot
+    from acrobot_ocp.ocp.warmstart import knot_grid, switch_knots
+    from acrobot_ocp.simulate import simulate
+
+    problem = Problem(make_acrobot(), np.array(POINT44_Z0), beta=2.0, eps=0.1)
+    feedback = simulate(problem).energy_phase()
+    assert feedback.switch_times.size == 10
+    r = solve_min_time(problem, guess=feedback)
+    assert r.success, r.message
+    assert r.N == 110 and r.tf < feedback.tf
+    assert r.stats["max_defect"] < 1e-9 and abs(problem.S(r.z_nodes[-1])) < 1e-9
+    grid = knot_grid(switch_knots(feedback), 110)
+    assert np.allclose(r.t_nodes, r.tf * grid, rtol=0.0, atol=1e-12)
+    assert np.max(np.diff(r.t_nodes)) > 1.05 * r.tf / 110  # not uniform
+    plain = solve_min_time(problem, guess=feedback, align_switches=False, max_iter=1)
+    assert np.allclose(np.diff(plain.t_nodes), plain.tf / 110)

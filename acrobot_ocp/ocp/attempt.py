@@ -24,7 +24,7 @@ from ..ipopt import ipopt_options
 from ..parallel import Executor, Serial
 from ..problem import Problem
 from .transcription import Method, _Built, build_nlp
-from .warmstart import Guess, constant_guess, guess_from, state_scale
+from .warmstart import Guess, constant_guess, guess_from, knot_grid, state_scale
 
 __all__ = ["Attempt", "Session", "ipopt_options"]
 
@@ -54,6 +54,8 @@ class Attempt:
     raw: tuple[np.ndarray, ...] = field(repr=False, default=())
     T_ref: float = 1.0
     scale: np.ndarray = field(repr=False, default_factory=lambda: np.ones(1))
+    #: Node times as fractions of ``tf`` (see :class:`~.warmstart.Guess`); ``None``: uniform.
+    grid: np.ndarray | None = field(repr=False, default=None)
 
     def summary(self) -> dict[str, Any]:
         """The entry of ``OCPResult.stats["attempts"]``."""
@@ -70,7 +72,7 @@ class Attempt:
 
     def as_guess(self) -> Guess:
         """States, controls and horizon of this attempt as a warm start."""
-        return Guess(self.tf, self.z, self.u)
+        return Guess(self.tf, self.z, self.u, self.grid)
 
 
 def _start_point(
@@ -93,7 +95,7 @@ def _start_point(
     n_w = 1 + nx * (N + 1) + N
     lbx = np.full(n_w, -np.inf)
     ubx = np.full(n_w, np.inf)
-    # 0 < tf <= tf_max: a strictly positive floor keeps h = tf / N away from zero.
+    # 0 < tf <= tf_max: a strictly positive floor keeps the intervals away from zero.
     lbx[0], ubx[0] = max(1e-6 * tf_max, tf_min) / T_ref, tf_max / T_ref
     lbx[-N:], ubx[-N:] = -1.0, 1.0
     if fix is not None:
@@ -148,7 +150,7 @@ def solve_once(
     N, nx = built.N, built.nx
     beta = problem.beta
     T_ref = guess.tf if T_ref is None else T_ref
-    p = np.concatenate([problem.z0, [beta, problem.eps, T_ref], scale, [rho]])
+    p = np.concatenate([problem.z0, [beta, problem.eps, T_ref], scale, [rho], guess.fractions])
     w0, lbx, ubx = _start_point(
         built, guess, beta, tf_max=tf_max, tf_min=tf_min, T_ref=T_ref, scale=scale, fix=fix
     )
@@ -182,7 +184,7 @@ def solve_once(
         strategy=strategy, N=N, status=status, ipopt_ok=ipopt_ok,
         iterations=int(st.get("iter_count", 0)), time=elapsed, tf=tf, z=z, u=u, lam=lam,
         nu=nu, mu_u=mu_u, max_defect=max_defect, terminal=terminal, feasible=feasible,
-        raw=(w, lam_x, lam_g), T_ref=T_ref, scale=scale,
+        raw=(w, lam_x, lam_g), T_ref=T_ref, scale=scale, grid=guess.grid,
     )  # fmt: skip
 
 
@@ -211,6 +213,9 @@ class Session:
     executor : Executor
         Where a strategy may run work that does not depend on the attempt under way (see
         :class:`~.strategies.RegularisedHomotopy`); default :class:`~acrobot_ocp.parallel.Serial`.
+    knots : numpy.ndarray or None
+        Times (fractions of ``tf``) that every grid of the session has a node on (see
+        :func:`~.warmstart.knot_grid`): the warm start's switches. ``None``: uniform grids.
     """
 
     def __init__(
@@ -225,21 +230,28 @@ class Session:
         eps_key: float | None,
         feas_tol: float,
         executor: Executor | None = None,
+        knots: np.ndarray | None = None,
     ) -> None:
         self.problem, self.N, self.method, self.tf_max = problem, N, method, tf_max
         self.guess, self.ipopt, self.ipopt_warm = guess, ipopt, ipopt_warm
         self.eps_key, self.feas_tol = eps_key, feas_tol
         self.executor: Executor = Serial() if executor is None else executor
+        self.knots = knots
         self.attempts: list[Attempt] = []
         self.build_time = 0.0
         #: The warm start on the grid of the problem proper.
         self.g_N = self.warm(N, guess)
 
     def warm(self, n: int, source: Any) -> Guess:
-        """Warm start on ``n`` intervals from ``source`` (``None``: constant at ``z0``)."""
+        """Warm start on ``n`` intervals from ``source`` (``None``: constant at ``z0``), on the
+        session's grid of ``n`` intervals."""
         if source is None:
             return constant_guess(self.problem, n, self.tf_max)
-        return guess_from(source, self.problem, n)
+        return guess_from(source, self.problem, n, self.grid(n))
+
+    def grid(self, n: int) -> np.ndarray | None:
+        """The session's grid of ``n`` intervals (``None``: uniform)."""
+        return None if self.knots is None else knot_grid(self.knots, n)
 
     def build(self, n: int, opts: tuple[tuple[str, Any], ...]) -> _Built:
         """The NLP of ``n`` intervals with the IPOPT options ``opts``; its time is logged."""

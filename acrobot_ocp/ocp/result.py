@@ -24,7 +24,8 @@ class OCPResult:
     N : int
         Number of control intervals.
     t_nodes : numpy.ndarray, shape (N+1,)
-        Node times ``k tf / N``, s.
+        Node times, s: ``k tf / N``, or with a node on every switch of the warm start (a
+        long swing-up; see :func:`~acrobot_ocp.ocp.warmstart.knot_grid`).
     z_nodes : numpy.ndarray, shape (N+1, nx)
         States at the nodes.
     u : numpy.ndarray, shape (N,)

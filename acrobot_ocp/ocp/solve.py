@@ -16,7 +16,7 @@ from .attempt import Attempt, Session, ipopt_options
 from .result import OCPResult
 from .strategies import DEFAULT_CHAIN, STRATEGIES
 from .transcription import CVODES, RK4, Method, accurate_substeps, terminal_in_eps
-from .warmstart import Guess, feedback_guess, guess_from, state_scale
+from .warmstart import Guess, feedback_guess, guess_from, knot_grid, state_scale, switch_knots
 
 __all__ = ["solve_min_time"]
 
@@ -37,12 +37,18 @@ def _options(problem: Problem, method: Method | None, **given: Any) -> tuple[Dir
     return opts, method
 
 
-def _sized_for(method: Method, problem: Problem, guess: Any, opts: DirectOptions) -> Method:
-    """The default RK4 with as many substeps as the warm start needs (``[direct]
+def _sized_for(
+    method: Method,
+    problem: Problem,
+    guess: Any,
+    opts: DirectOptions,
+    knots: np.ndarray | None = None,
+) -> Method:
+    """The default RK4 with as many substeps as the warm start needs on its grid (``[direct]
     substep_tol``); any other method, or no warm start to measure, as it is."""
     if not isinstance(method, RK4) or guess is None:
         return method
-    g = guess_from(guess, problem, opts.N)
+    g = guess_from(guess, problem, opts.N, None if knots is None else knot_grid(knots, opts.N))
     substeps = accurate_substeps(
         problem.model, g, state_scale(g, problem), method.substeps, opts.substep_tol
     )
@@ -73,11 +79,15 @@ def _grid_for(problem: Problem, guess: Any, opts: DirectOptions) -> tuple[Direct
     and whether it is one.
 
     A long swing-up gets at least ``intervals_per_arc`` intervals and ``iterations_per_arc``
-    IPOPT iterations per arc (and :data:`LONG_CEILING`); any other keeps ``N`` and
-    ``max_iter``. The grid puts every switch on an interval boundary, so a coarse grid's best
-    time lies above the exact optimum by about the number of switches times the interval: on
-    an 18.8 s swing-up with 18 arcs, N = 100 leaves no grid trajectory faster than the energy
-    law (``tf_max``).
+    IPOPT iterations per arc (and :data:`LONG_CEILING`), and with ``align_switches`` a node
+    on every switch of the warm start; any other keeps ``N`` and ``max_iter``. A grid
+    trajectory switches on a node (or holds a mean control over the interval in between), so
+    a coarse grid's best time lies above the exact optimum by about the number of switches
+    times the interval: on an 18.8 s swing-up with 18 arcs, N = 100 leaves no grid trajectory
+    faster than the energy law (``tf_max``). A uniform grid also holds a warm start only
+    approximately, through the mean control of every interval with a switch: along a long
+    swing-up the grid flow from ``z0`` under those controls drifts far from the warm start,
+    and IPOPT often fails from it.
     """
     if guess is None:
         return opts, False
@@ -172,7 +182,7 @@ def _result(session: Session, accepted: Attempt | None, total: float) -> OCPResu
     return OCPResult(
         problem=session.problem,
         N=N,
-        t_nodes=np.linspace(0.0, chosen.tf, N + 1),
+        t_nodes=chosen.as_guess().nodes,
         z_nodes=chosen.z,
         u=chosen.u,
         tf=chosen.tf,
@@ -210,6 +220,7 @@ def solve_min_time(
     strategies: tuple[str, ...] | None = None,
     feas_tol: float = _FEAS_TOL,
     processes: int | None = None,
+    align_switches: bool | None = None,
 ) -> OCPResult:
     """Minimum-time transfer to the terminal set by direct multiple shooting and IPOPT.
 
@@ -231,8 +242,9 @@ def solve_min_time(
     N : int
         Number of control intervals (default 100). A warm start of more than
         :data:`MANY_ARCS` bang arcs (a long swing-up) gets at least ``intervals_per_arc`` (10)
-        per arc, at least ``iterations_per_arc`` (50) IPOPT iterations per arc and the filter
-        ceiling :data:`LONG_CEILING` (see :func:`_grid_for`).
+        per arc, at least ``iterations_per_arc`` (50) IPOPT iterations per arc, the filter
+        ceiling :data:`LONG_CEILING` and a grid with a node on each of its switches (see
+        :func:`_grid_for`).
     method : RK4 or CVODES
         Integrator over one interval, used as given. Default: RK4 with the ``[direct]``
         ``substeps`` (4), doubled until its error over one interval along the warm start is at
@@ -251,6 +263,9 @@ def solve_min_time(
         Order of the strategies (default: all four, in the order of the Notes).
     feas_tol : float
         Acceptance tolerance on the unscaled continuity defects and ``|g(z_N)|``.
+    align_switches : bool
+        Whether a long swing-up's grid has a node on every switch of its warm start (default
+        True; see :func:`~acrobot_ocp.ocp.warmstart.knot_grid`). Uniform otherwise.
     processes : int, optional
         With more than one, the regularised homotopy from the later first-stage weights is
         solved in a forked child while a weight's first stage runs, and used only if that
@@ -272,24 +287,26 @@ def solve_min_time(
 
     Notes
     -----
-    With ``tau = t / tf`` in ``[0, 1]`` and ``h = tf / N``, the NLP is
+    With ``tau = t / tf`` in ``[0, 1]`` and the intervals ``h_k = c_k tf`` (``c_k = 1 / N``
+    on a uniform grid), the NLP is
 
     .. math::
 
         \\min_{tf, z_k, u_k} tf \\quad\\text{s.t.}\\quad z_0 = z0,\\;
-        F_h(z_k, u_k) - z_{k+1} = 0,\\; g(z_N) = 0,\\; |u_k| \\le \\beta,\\;
+        F_{h_k}(z_k, u_k) - z_{k+1} = 0,\\; g(z_N) = 0,\\; |u_k| \\le \\beta,\\;
         0 < tf \\le tf_{max},
 
-    with ``F_h`` one RK4 (or CVODES) step of ``zdot = f(z) + b u``. Variables are scaled
-    (``tf = T_ref s``, ``z = D zs``, ``u = beta v``; ``T_ref`` the warm start's time, ``D`` its
-    largest state magnitudes). Strategies (:mod:`acrobot_ocp.ocp.strategies`), tried in turn
-    until one converges: ``"regularised-homotopy"`` (``tf / T_ref + rho mean(v^2)`` from
-    ``rho = 0.1``, or ``1``, ``10``, ``30``, ``3`` if IPOPT fails there, continued over
-    ``(30, 10, 1, 0.1, 1e-2, 1e-3)`` below it, a failed step halved in ``log rho`` at most
-    twice; then ``rho = 0`` with the switching structure held, freeing held intervals whose
-    bound multiplier has the wrong sign, and a polish of the full problem), ``"direct"``
-    (the plain problem), ``"tf-continuation"`` (a floor on ``tf`` lowered by 3 % per stage),
-    ``"grid-continuation"`` (``N/4 -> N/2 -> N``). Every stage keeps ``tf <= tf_max``, so no
+    with ``F_h`` one RK4 (or CVODES) step over ``h`` of ``zdot = f(z) + b u``. Variables are
+    scaled (``tf = T_ref s``, ``z = D zs``, ``u = beta v``; ``T_ref`` the warm start's time,
+    ``D`` its largest state magnitudes). Strategies (:mod:`acrobot_ocp.ocp.strategies`),
+    tried in turn until one converges: ``"regularised-homotopy"`` (``tf / T_ref + rho
+    mean(v^2)`` from ``rho = 0.1``, or ``1``, ``10``, ``30``, ``3`` if IPOPT fails there,
+    continued over ``(30, 10, 1, 0.1, 1e-2, 1e-3)`` below it, a failed step halved in
+    ``log rho`` at most twice; then ``rho = 0`` with the switching structure held, freeing
+    held intervals whose bound multiplier has the wrong sign, and a polish of the full
+    problem), ``"direct"`` (the plain problem), ``"tf-continuation"`` (a floor on ``tf``
+    lowered by 3 % per stage), ``"grid-continuation"`` (``N/4 -> N/2 -> N``). Every stage
+    keeps ``tf <= tf_max``, so no
     strategy returns a slower answer than the warm start. Costates:
     ``lam_{k+1} = T_ref lam_g[k] / D`` (the continuity multiplier of interval ``k`` is the
     costate at its right node), ``lam_0 = -`` the multiplier of ``z_0 = z0``,
@@ -297,12 +314,14 @@ def solve_min_time(
     """
     problem.require_unreached("solve_min_time")
     opts, method_v = _options(
-        problem, method, N=N, tf_max=tf_max, tol=tol, max_iter=max_iter, fallback=fallback
-    )
+        problem, method, N=N, tf_max=tf_max, tol=tol, max_iter=max_iter, fallback=fallback,
+        align_switches=align_switches,
+    )  # fmt: skip
     guess, tf_max_v = _warm_start(problem, guess, opts)
     opts, long = _grid_for(problem, guess, opts)
+    knots = switch_knots(guess) if long and opts.align_switches else None
     if method is None:  # an explicit method is the caller's own choice
-        method_v = _sized_for(method_v, problem, guess, opts)
+        method_v = _sized_for(method_v, problem, guess, opts, knots)
     eps_key = None if terminal_in_eps(problem.model) else problem.eps
     start = time.perf_counter()
     ceiling = LONG_CEILING if long else 1.0
@@ -311,6 +330,7 @@ def solve_min_time(
         ipopt_options(opts.tol, opts.max_iter, _MAX_CPU, ceiling=ceiling),
         ipopt_options(opts.tol, opts.max_iter, _MAX_CPU, warm=True, ceiling=ceiling),
         eps_key, feas_tol, executor_for(default_processes() if processes is None else processes),
+        knots,
     )  # fmt: skip
     accepted = _run_chain(session, strategies, opts.fallback)
     return _result(session, accepted, time.perf_counter() - start)

@@ -1,9 +1,10 @@
 """Multiple-shooting transcription of the minimum-time problem into an IPOPT NLP.
 
 The horizon is scaled (``tf = T_ref s``), the control is piecewise constant on ``N``
-intervals, and one interval is integrated by RK4 (:class:`RK4`) or CVODES (:class:`CVODES`).
-The NLP is built once per (model, N, method, options) and cached; ``z0``, ``beta``, ``eps``
-and the scalings are NLP parameters, so one built solver serves every problem of a suite.
+intervals of lengths ``c_k tf``, and one interval is integrated by RK4 (:class:`RK4`) or
+CVODES (:class:`CVODES`). The NLP is built once per (model, N, method, options) and cached;
+``z0``, ``beta``, ``eps``, the scalings and the grid ``c`` are NLP parameters, so one built
+solver serves every problem of a suite and every grid of ``N`` intervals.
 
 With RK4 the exact derivatives are assembled from blocks of one interval (the step, its
 Jacobian, the Hessian of ``mu^T step``: small SX functions that take the model's parameter
@@ -88,7 +89,7 @@ def rk4_error(model: ControlAffineModel, guess: Guess, substeps: int, scale: np.
     ----------
     model : ControlAffineModel
     guess : Guess
-        Node states ``(N + 1, nx)``, interval controls ``(N,)`` and ``tf``, s.
+        Node states ``(N + 1, nx)``, interval controls ``(N,)``, ``tf`` (s) and its grid.
     substeps : int
     scale : numpy.ndarray
         The state scale ``D``, shape ``(nx,)``.
@@ -97,11 +98,12 @@ def rk4_error(model: ControlAffineModel, guess: Guess, substeps: int, scale: np.
     -------
     float
         ``max_k max_i |F_s(z_k, u_k) - F_2s(z_k, u_k)|_i / D_i``, with ``F_s`` the ``s``-step
-        RK4 map over ``h = tf / N``: the error of ``F_s`` within 1/16 (RK4 is of order 4).
+        RK4 map over interval ``k`` of the grid: the error of ``F_s`` within 1/16 (RK4 is of
+        order 4).
     """
     z = np.asarray(guess.z[:-1], dtype=float)
     u = np.asarray(guess.u, dtype=float)
-    h = float(guess.tf) / len(u)
+    h = np.diff(guess.nodes)[:, None]
 
     def rhs(y: np.ndarray) -> np.ndarray:
         return np.asarray(model.f(y, u), dtype=float)
@@ -152,7 +154,7 @@ class _Built:
     grad_v: ca.Function  # (w, p, lam_g) -> (N,) d(J + lam_g^T g)/dv, the reduced gradient
     # Layout of w = [s, zs_0 .. zs_N, v_0 .. v_{N-1}]: s = tf / T_ref, z = D zs, u = beta v.
     # Layout of g = [(z_0 - z0) / D, (F(z_k, u_k) - z_{k+1}) / D for k < N, g(z_N)].
-    # Layout of p = [z0 (nx), beta, eps, T_ref, D (nx), rho].
+    # Layout of p = [z0 (nx), beta, eps, T_ref, D (nx), rho, c (N)], c_k = h_k / tf.
 
 
 def _rk4_step(f: Callable[[Any], Any], b: ca.DM, z: Any, u: Any, h: Any, substeps: int) -> Any:
@@ -195,8 +197,9 @@ def _interval_functions(model: ControlAffineModel, substeps: int, compiled: bool
     """Per-interval SX functions of one RK4 step in the scaled variables, maybe compiled to C.
 
     With ``x = (zs, v, s)`` (scaled state, scaled control, scaled horizon),
-    ``q = (beta, c, D)`` (``c = T_ref / N``) and the model's parameter vector ``p``,
-    ``phi(x, q, p) = F(D zs, beta v, c s) / D`` is the scaled end state of the interval;
+    ``q = (beta, c, D)`` (``c = T_ref h / tf``, ``h`` the interval) and the model's
+    parameter vector ``p``, ``phi(x, q, p) = F(D zs, beta v, c s) / D`` is the scaled end
+    state of the interval;
     ``phi_jac`` its dense Jacobian in ``x`` (column-major), ``phi_hess`` the upper triangle
     (row-major order of ``numpy.triu_indices``) of the Hessian of ``mu^T phi`` in ``x``. They
     depend neither on N nor on the model's numbers, so one compiled library (cached on disk by
@@ -262,12 +265,15 @@ def _csc(nrow: int, ncol: int, rows: list[int], cols: list[int], values: ca.MX) 
 
 def _nlp_symbols(nx: int, N: int) -> tuple[ca.MX, ...]:
     """The NLP's variables ``s`` (tf / T_ref), ``zs`` (scaled node states), ``v`` (u / beta),
-    its parameters ``z0, beta, eps, T_ref, D`` (state scales), ``rho`` (homotopy weight), and
-    the parameter vector ``p`` stacking them."""
+    its parameters ``z0, beta, eps, T_ref, D`` (state scales), ``rho`` (homotopy weight),
+    ``c`` (the intervals as fractions of ``tf``, summing to 1), and the parameter vector ``p``
+    stacking them."""
     s, zs, v = ca.MX.sym("s"), ca.MX.sym("zs", nx, N + 1), ca.MX.sym("v", N)
     z0, beta, eps = ca.MX.sym("z0", nx), ca.MX.sym("beta"), ca.MX.sym("eps")
     T_ref, D, rho = ca.MX.sym("T_ref"), ca.MX.sym("D", nx), ca.MX.sym("rho")
-    return s, zs, v, z0, beta, eps, T_ref, D, rho, ca.vertcat(z0, beta, eps, T_ref, D, rho)
+    c = ca.MX.sym("c", N)
+    p = ca.vertcat(z0, beta, eps, T_ref, D, rho, c)
+    return s, zs, v, z0, beta, eps, T_ref, D, rho, c, p
 
 
 def _scaled_terminal(
@@ -371,9 +377,9 @@ def _build_rk4(
     n6 = nx + 2
     fns = _interval_functions(model, method.substeps, method.compiled)
     phi, jac, hess = (fns[k].map(N) for k in ("ocp_phi", "ocp_phi_jac", "ocp_phi_hess"))
-    s, zs, v, z0, beta, eps, T_ref, D, rho, p = _nlp_symbols(nx, N)
+    s, zs, v, z0, beta, eps, T_ref, D, rho, c, p = _nlp_symbols(nx, N)
     w = ca.vertcat(s, ca.vec(zs), v)
-    q = ca.vertcat(beta, T_ref / N, D)
+    q = ca.vertcat(ca.repmat(beta, 1, N), T_ref * c.T, ca.repmat(D, 1, N))  # column k: interval k
     P = ca.DM(parametric_model(model).p)  # the model's numbers, constant in the NLP
     X = ca.vertcat(zs[:, :N], v.T, ca.repmat(s, 1, N))  # column k: (zs_k, v_k, s)
     defect = phi(X, q, P) - zs[:, 1:]  # scaled: (F(z_k, u_k) - z_{k+1}) / D
@@ -439,8 +445,8 @@ def _build_cvodes(
     nx = model.nx
     b = ca.DM(np.asarray(model.b, dtype=float))
     f = model.casadi["f"]
-    s, zs, v, z0, beta, eps, T_ref, D, rho, p = _nlp_symbols(nx, N)
-    h = T_ref * s / N
+    s, zs, v, z0, beta, eps, T_ref, D, rho, c, p = _nlp_symbols(nx, N)
+    h = T_ref * s * c.T
     Z = ca.diag(D) @ zs  # physical states, column k = node k
     U = beta * v
     zk, uk, hk = ca.SX.sym("z", nx), ca.SX.sym("u"), ca.SX.sym("h")
@@ -448,7 +454,7 @@ def _build_cvodes(
     integ = ca.integrator(
         "F", "cvodes", dae, 0.0, 1.0, {"abstol": method.abstol, "reltol": method.reltol}
     )
-    Znext = integ.map(N)(x0=Z[:, :N], p=ca.vertcat(U.T, ca.repmat(h, 1, N)))["xf"]
+    Znext = integ.map(N)(x0=Z[:, :N], p=ca.vertcat(U.T, h))["xf"]
     defect = Znext - Z[:, 1:]
     if eps_key is None:
         affine = _terminal_in_eps(model)
