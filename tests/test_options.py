@@ -57,6 +57,7 @@ GOOD = {
         "tol": 1e-8,
         "warm_start": "constant",
         "fallback": False,
+        "align_switches": False,
     },
     "optimal": {
         "seed": 7,
