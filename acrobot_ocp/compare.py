@@ -114,20 +114,19 @@ def _direct_without_feedback(problem: Problem, N: int) -> OCPResult:
 def _retry_direct(
     problem: Problem, stages: _Stages, feedback: Any, direct: Any, optimal: Any, N: int
 ) -> tuple[Any, list[str]]:
-    """Re-solve a failed direct NLP from the optimal solution, which starts IPOPT next to the
-    grid's own optimum (the feedback start lies outside IPOPT's reach on 20 of the gap map's
-    400 points). That optimum lies above the exact tf (switches fall inside intervals), hence
-    the bound with slack. If that fails too, the retry runs once more on twice its grid.
+    """Re-solve a failed direct NLP from the optimal solution, on a grid with a node on each
+    of its switches: the warm start is then a grid trajectory up to RK4's error, next to the
+    grid's own optimum. That optimum lies above the exact tf, hence the bound with slack. If
+    the retry fails too, it runs once more on twice its grid.
 
     Notes
     -----
-    On a long horizon a trajectory sampled on the grid (the optimal one, or the feedback
+    On a uniform grid a trajectory sampled on the grid (the optimal one, or the feedback
     law's) is not a grid trajectory: the interval that holds a switch carries the mean
-    control, and RK4 errs by about as much. On weak-map point 44 (9.2 s, N = 110) that
-    defect is 7e-4 of the state scale, the chaotic flow amplifies it to 1 over the horizon,
-    and from the feedback start IPOPT reports local infeasibility even inside a box of 0.1
-    around it. Twice the intervals cut the defect to 9e-5; on the weak map the finer retry
-    solved two of five failed retries.
+    control. On weak-map point 44 (9.2 s, N = 110) the grid flow from ``z0`` under those
+    controls ends 0.7 of the state scale from the warm start, and from it IPOPT reports
+    local infeasibility even inside a box of 0.1 around it; on the grid with a node on each
+    switch the drift is 4e-3.
     """
     failed = direct.message if direct is not None else "no direct solution"
     tf_max = 1.1 * float(optimal.tf)
@@ -138,7 +137,14 @@ def _retry_direct(
     for _ in range(2):
         retry = stages.run(
             "direct",
-            partial(solve_min_time, problem, guess=optimal.trajectory, N=grid, tf_max=tf_max),
+            partial(
+                solve_min_time,
+                problem,
+                guess=optimal.trajectory,
+                N=grid,
+                tf_max=tf_max,
+                align_switches=True,
+            ),
         )
         if retry is None or retry.success:
             break

@@ -388,10 +388,10 @@ class DirectOptions(_Options):
         guess (which needs ``tf_max``).
     fallback : bool
         Run the further strategies when the first one fails.
-    align_switches : bool
-        A long swing-up's grid has a node on every switch of its warm start (see
-        :func:`~acrobot_ocp.ocp.warmstart.knot_grid`); ``False``: uniform, as every other
-        problem's.
+    align_switches : bool or None
+        The grid has a node on every switch of the warm start (see
+        :func:`~acrobot_ocp.ocp.warmstart.knot_grid`), or is uniform (``false``). ``None``
+        (the key left out): aligned for a long swing-up, uniform for any other problem.
     """
 
     table: ClassVar[str] = "direct"
@@ -407,7 +407,7 @@ class DirectOptions(_Options):
     tol: float = _option(1e-10, _POSITIVE)
     warm_start: str = _option("feedback", Rule("choice", choices=("feedback", "constant")))
     fallback: bool = _option(True, Rule("bool"))
-    align_switches: bool = _option(True, Rule("bool"))
+    align_switches: bool | None = _option(None, Rule("bool", optional=True))
 
 
 @dataclass(frozen=True)

@@ -133,10 +133,12 @@ def test_failed_direct_start_is_retried_from_the_optimal_solution(monkeypatch):
     assert guesses == ["Trajectory", "OptimalTrajectory"]
     assert case.status == "ok" and case.direct.success
     assert "direct: solved from the optimal solution (from the feedback:" in case.message
-    # The same grid optimum as from the feedback start (README: 2.394985 s), above the exact
-    # 2.3948819011 s by the switch falling inside an interval.
-    assert case.direct.tf == pytest.approx(2.394985, abs=1e-6)
-    assert case.optimal.tf < case.direct.tf
+    # On a grid with a node on the optimal switch: above the exact 2.3948819011 s by RK4's
+    # error only, below the uniform grid's optimum (README: 2.394985 s), whose switch falls
+    # inside an interval.
+    switch = case.optimal.switch_times[0] / case.optimal.tf
+    assert np.min(np.abs(case.direct.t_nodes / case.direct.tf - switch)) < 1e-14
+    assert case.optimal.tf < case.direct.tf < 2.3949
 
 
 @pytest.mark.parametrize("finer_solves", [True, False])
@@ -202,7 +204,8 @@ def test_a_retried_direct_solution_faster_than_the_optimum_seeds_the_chain_again
     monkeypatch.setattr(compare, "refine", worse_first)
     case = compare_case(load_problem("table1_case3.toml"))
     assert seeds == [False, True]  # the failed direct first, then the retried one
-    assert case.direct.success and case.direct.tf == pytest.approx(2.394985, abs=1e-6)
+    # The grid of the retry has a node on the first optimum's switch (its times are right).
+    assert case.direct.success and 2.3948819011 < case.direct.tf < 2.3949
     if again_faster:
         assert case.status == "ok"
         assert case.optimal.tf == pytest.approx(2.3948819011, abs=1e-8)

@@ -572,3 +572,21 @@ def test_a_long_swing_up_solves_on_the_switches_of_the_energy_law() -> None:
     assert np.max(np.diff(r.t_nodes)) > 1.05 * r.tf / 110  # not uniform
     plain = solve_min_time(problem, guess=feedback, align_switches=False, max_iter=1)
     assert np.allclose(np.diff(plain.t_nodes), plain.tf / 110)
+
+
+def test_a_short_swing_up_is_uniform_unless_asked(table1) -> None:
+    """Table I case 3 (one switch): uniform by default, a node on the energy law's switch
+    with ``align_switches``; both converge to a time between the optimum (2.3948819011 s)
+    and the energy law's."""
+    from acrobot_ocp.ocp.warmstart import knot_grid, switch_knots
+
+    problem, feedback, default = table1[2]
+    aligned = solve_min_time(problem, guess=feedback, align_switches=True)
+    assert default.success and aligned.success
+    assert np.allclose(np.diff(default.t_nodes), default.tf / 100)
+    grid = knot_grid(switch_knots(feedback), 100)
+    assert np.allclose(aligned.t_nodes, aligned.tf * grid, rtol=0.0, atol=1e-12)
+    switch = feedback.switch_times[0] / feedback.tf
+    assert np.min(np.abs(aligned.t_nodes / aligned.tf - switch)) < 1e-14
+    for r in (default, aligned):
+        assert 2.3948819011 < r.tf < feedback.tf

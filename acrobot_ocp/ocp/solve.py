@@ -79,8 +79,8 @@ def _grid_for(problem: Problem, guess: Any, opts: DirectOptions) -> tuple[Direct
     and whether it is one.
 
     A long swing-up gets at least ``intervals_per_arc`` intervals and ``iterations_per_arc``
-    IPOPT iterations per arc (and :data:`LONG_CEILING`), and with ``align_switches`` a node
-    on every switch of the warm start; any other keeps ``N`` and ``max_iter``. A grid
+    IPOPT iterations per arc (and :data:`LONG_CEILING`), and by default a node on every
+    switch of the warm start; any other keeps ``N`` and ``max_iter``. A grid
     trajectory switches on a node (or holds a mean control over the interval in between), so
     a coarse grid's best time lies above the exact optimum by about the number of switches
     times the interval: on an 18.8 s swing-up with 18 arcs, N = 100 leaves no grid trajectory
@@ -264,8 +264,8 @@ def solve_min_time(
     feas_tol : float
         Acceptance tolerance on the unscaled continuity defects and ``|g(z_N)|``.
     align_switches : bool
-        Whether a long swing-up's grid has a node on every switch of its warm start (default
-        True; see :func:`~acrobot_ocp.ocp.warmstart.knot_grid`). Uniform otherwise.
+        Whether the grid has a node on every switch of the warm start (see
+        :func:`~acrobot_ocp.ocp.warmstart.knot_grid`). Default: for a long swing-up only.
     processes : int, optional
         With more than one, the regularised homotopy from the later first-stage weights is
         solved in a forked child while a weight's first stage runs, and used only if that
@@ -319,7 +319,8 @@ def solve_min_time(
     )  # fmt: skip
     guess, tf_max_v = _warm_start(problem, guess, opts)
     opts, long = _grid_for(problem, guess, opts)
-    knots = switch_knots(guess) if long and opts.align_switches else None
+    align = long if opts.align_switches is None else opts.align_switches
+    knots = switch_knots(guess) if guess is not None and align else None
     if method is None:  # an explicit method is the caller's own choice
         method_v = _sized_for(method_v, problem, guess, opts, knots)
     eps_key = None if terminal_in_eps(problem.model) else problem.eps
