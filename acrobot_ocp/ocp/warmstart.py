@@ -72,7 +72,7 @@ def uniform_grid(N: int) -> np.ndarray:
     return np.linspace(0.0, 1.0, N + 1)
 
 
-#: Knots closer than this many uniform intervals to each other or to an end are merged.
+#: A knot closer than this many uniform intervals to the previous one or to an end is dropped.
 _KNOT_GAP = 0.25
 
 
@@ -122,8 +122,8 @@ def switch_knots(obj: Any) -> np.ndarray:
     if arcs:
         # Feedback arcs carry t0, u; an optimal trajectory's are (t0, t1, u) tuples.
         starts = [(a.t0, a.u) if hasattr(a, "t0") else (a[0], a[2]) for a in arcs]
-        times = np.array([t for (t, u), (_, prev) in zip(starts[1:], starts, strict=False)
-                          if u != prev])  # fmt: skip
+        jumps = [t for (_, before), (t, u) in itertools.pairwise(starts) if u != before]
+        times = np.array(jumps, dtype=float)
     else:
         times = np.asarray(getattr(obj, "switch_times", np.zeros(0)), dtype=float).ravel()
     return times[(times > 0.0) & (times < tf)] / tf
