@@ -65,8 +65,11 @@ def ipopt_options(
         IPOPT's ``theta_max_fact``, the filter's ceiling on the constraint violation (see
         :func:`_common`). A warm start of many arcs (a long swing-up, see
         :func:`acrobot_ocp.ocp.solve_min_time`) needs ``1e-2``: with 1 all ten attempts from
-        the energy law's 18.8 s, 18-arc trajectory ran to their iteration cap. A short one
-        needs 1: with ``1e-2`` Table I case 1's solve from the energy law failed.
+        the energy law's 18.8 s, 18-arc trajectory ran to their iteration cap. So does a
+        warm start on a grid with a node on each of its switches: from weak-map point 5's
+        optimum (9.0 s, 9 switches) that solve failed with 1 and converged with ``1e-2``. A
+        short one on a uniform grid needs 1: with ``1e-2`` Table I case 1's solve from the
+        energy law failed.
     """
     opts = _common(tol, max_iter)
     opts.update(

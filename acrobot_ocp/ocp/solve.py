@@ -69,8 +69,8 @@ def _bang_arcs(guess: Any, problem: Problem, N: int) -> int:
 
 #: A warm start with more bang arcs than this is a long swing-up to the direct solve.
 MANY_ARCS = 10
-#: IPOPT's ceiling on the constraint violation for a long swing-up (see
-#: :func:`~acrobot_ocp.ipopt.ipopt_options`).
+#: IPOPT's ceiling on the constraint violation for a long swing-up, and on a grid with a
+#: node on every switch of the warm start (see :func:`~acrobot_ocp.ipopt.ipopt_options`).
 LONG_CEILING = 1e-2
 
 
@@ -325,7 +325,9 @@ def solve_min_time(
         method_v = _sized_for(method_v, problem, guess, opts, knots)
     eps_key = None if terminal_in_eps(problem.model) else problem.eps
     start = time.perf_counter()
-    ceiling = LONG_CEILING if long else 1.0
+    # On a grid with nodes on the switches the warm start is a grid trajectory up to RK4's
+    # error, and the smaller ceiling keeps IPOPT next to it (a uniform short one needs 1).
+    ceiling = LONG_CEILING if long or knots is not None else 1.0
     session = Session(
         problem, opts.N, method_v, tf_max_v, guess,
         ipopt_options(opts.tol, opts.max_iter, _MAX_CPU, ceiling=ceiling),
