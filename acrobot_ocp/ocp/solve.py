@@ -80,10 +80,10 @@ def _grid_for(problem: Problem, guess: Any, opts: DirectOptions) -> tuple[Direct
 
     A long swing-up gets at least ``intervals_per_arc`` intervals and ``iterations_per_arc``
     IPOPT iterations per arc (and :data:`LONG_CEILING`), and by default a node on every
-    switch of the warm start; any other keeps ``N`` and ``max_iter``. A grid
-    trajectory switches on a node (or holds a mean control over the interval in between), so
-    a coarse grid's best time lies above the exact optimum by about the number of switches
-    times the interval: on an 18.8 s swing-up with 18 arcs, N = 100 leaves no grid trajectory
+    switch of the warm start; any other keeps ``N`` and ``max_iter``. A grid trajectory
+    switches on a node (or holds a mean control over the interval in between), so a coarse
+    grid's best time lies above the exact optimum by about the number of switches times the
+    interval: on an 18.8 s swing-up with 18 arcs, N = 100 leaves no grid trajectory
     faster than the energy law (``tf_max``). A uniform grid also holds a warm start only
     approximately, through the mean control of every interval with a switch: along a long
     swing-up the grid flow from ``z0`` under those controls drifts far from the warm start,
@@ -263,15 +263,15 @@ def solve_min_time(
         Order of the strategies (default: all four, in the order of the Notes).
     feas_tol : float
         Acceptance tolerance on the unscaled continuity defects and ``|g(z_N)|``.
-    align_switches : bool
-        Whether the grid has a node on every switch of the warm start (see
-        :func:`~acrobot_ocp.ocp.warmstart.knot_grid`). Default: for a long swing-up only.
     processes : int, optional
         With more than one, the regularised homotopy from the later first-stage weights is
         solved in a forked child while a weight's first stage runs, and used only if that
         stage fails: the same result as trying the weights in turn, without waiting for each
         failure first. Default :func:`~acrobot_ocp.parallel.default_processes` (1 in any
         multiprocessing child, such as a sweep's worker).
+    align_switches : bool
+        Whether the grid has a node on every switch of the warm start (see
+        :func:`~acrobot_ocp.ocp.warmstart.knot_grid`). Default: for a long swing-up only.
 
     Returns
     -------
@@ -306,8 +306,8 @@ def solve_min_time(
     held intervals whose bound multiplier has the wrong sign, and a polish of the full
     problem), ``"direct"`` (the plain problem), ``"tf-continuation"`` (a floor on ``tf``
     lowered by 3 % per stage), ``"grid-continuation"`` (``N/4 -> N/2 -> N``). Every stage
-    keeps ``tf <= tf_max``, so no
-    strategy returns a slower answer than the warm start. Costates:
+    keeps ``tf <= tf_max``, so no strategy returns a slower answer than the warm start.
+    Costates:
     ``lam_{k+1} = T_ref lam_g[k] / D`` (the continuity multiplier of interval ``k`` is the
     costate at its right node), ``lam_0 = -`` the multiplier of ``z_0 = z0``,
     ``nu = T_ref lam_g[terminal]``.
