@@ -234,8 +234,16 @@ def swallowing_point(point):
 
 def test_serial_interrupt_swallowed_by_a_solver_still_stops_the_sweep(tmp_path):
     out = tmp_path / "out"
-    with pytest.raises(KeyboardInterrupt):
-        run_sweep(spec16(), out, point_fn=swallowing_point, progress=False)
+    # Ctrl-C reaches a Python process through its default handler. Twice in four full runs
+    # the pytest worker held another one here (the sweep then watches nothing, and the
+    # interrupt stops nothing); which earlier test leaves it is not known yet.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            run_sweep(spec16(), out, point_fn=swallowing_point, progress=False)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
     rows = _rows(out / "results.csv")
     # Points 0..2 are kept; point 3 saw the interrupt, its record is not trusted.
     assert [int(r[1]) for r in rows[1:]] == [0, 1, 2]
