@@ -207,6 +207,38 @@ def _result(session: Session, accepted: Attempt | None, total: float) -> OCPResu
     )
 
 
+def _knots(guess: Any, opts: DirectOptions, long: bool) -> np.ndarray | None:
+    """The warm start's switches that the grid has nodes on (``[direct] align_switches``; by
+    default those of a long swing-up), or ``None`` for a uniform grid."""
+    align = long if opts.align_switches is None else opts.align_switches
+    return switch_knots(guess) if guess is not None and align else None
+
+
+def _session(
+    problem: Problem,
+    opts: DirectOptions,
+    method: Method,
+    tf_max: float,
+    guess: Any,
+    knots: np.ndarray | None,
+    long: bool,
+    feas_tol: float,
+    processes: int | None,
+) -> Session:
+    """The :class:`Session` of one solve: its IPOPT options, terminal key and executor."""
+    eps_key = None if terminal_in_eps(problem.model) else problem.eps
+    # On a grid with nodes on the switches the warm start is a grid trajectory up to RK4's
+    # error, and the smaller ceiling keeps IPOPT next to it (a uniform short one needs 1).
+    ceiling = LONG_CEILING if long or knots is not None else 1.0
+    return Session(
+        problem, opts.N, method, tf_max, guess,
+        ipopt_options(opts.tol, opts.max_iter, _MAX_CPU, ceiling=ceiling),
+        ipopt_options(opts.tol, opts.max_iter, _MAX_CPU, warm=True, ceiling=ceiling),
+        eps_key, feas_tol, executor_for(default_processes() if processes is None else processes),
+        knots,
+    )  # fmt: skip
+
+
 def solve_min_time(
     problem: Problem,
     guess: Any = None,
@@ -319,21 +351,10 @@ def solve_min_time(
     )  # fmt: skip
     guess, tf_max_v = _warm_start(problem, guess, opts)
     opts, long = _grid_for(problem, guess, opts)
-    align = long if opts.align_switches is None else opts.align_switches
-    knots = switch_knots(guess) if guess is not None and align else None
+    knots = _knots(guess, opts, long)
     if method is None:  # an explicit method is the caller's own choice
         method_v = _sized_for(method_v, problem, guess, opts, knots)
-    eps_key = None if terminal_in_eps(problem.model) else problem.eps
     start = time.perf_counter()
-    # On a grid with nodes on the switches the warm start is a grid trajectory up to RK4's
-    # error, and the smaller ceiling keeps IPOPT next to it (a uniform short one needs 1).
-    ceiling = LONG_CEILING if long or knots is not None else 1.0
-    session = Session(
-        problem, opts.N, method_v, tf_max_v, guess,
-        ipopt_options(opts.tol, opts.max_iter, _MAX_CPU, ceiling=ceiling),
-        ipopt_options(opts.tol, opts.max_iter, _MAX_CPU, warm=True, ceiling=ceiling),
-        eps_key, feas_tol, executor_for(default_processes() if processes is None else processes),
-        knots,
-    )  # fmt: skip
+    session = _session(problem, opts, method_v, tf_max_v, guess, knots, long, feas_tol, processes)
     accepted = _run_chain(session, strategies, opts.fallback)
     return _result(session, accepted, time.perf_counter() - start)
