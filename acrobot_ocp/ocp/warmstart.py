@@ -120,9 +120,8 @@ def switch_knots(obj: Any) -> np.ndarray:
     tf = float(obj.tf)
     arcs = getattr(obj, "arcs", None)
     if arcs:
-        # Feedback arcs carry t0, u; an optimal trajectory's are (t0, t1, u) tuples.
-        starts = [(a.t0, a.u) if hasattr(a, "t0") else (a[0], a[2]) for a in arcs]
-        jumps = [t for (_, before), (t, u) in itertools.pairwise(starts) if u != before]
+        starts = [_arc(a) for a in arcs]
+        jumps = [t for (_, _, before), (t, _, u) in itertools.pairwise(starts) if u != before]
         times = np.array(jumps, dtype=float)
     else:
         times = np.asarray(getattr(obj, "switch_times", np.zeros(0)), dtype=float).ravel()
@@ -154,12 +153,17 @@ def _resample(t: np.ndarray, z: np.ndarray, times: np.ndarray) -> np.ndarray:
     return np.column_stack([np.interp(times, t, z[:, i]) for i in range(z.shape[1])])
 
 
+def _arc(arc: Any) -> tuple[float, float, float]:
+    """``(t0, t1, u)`` of an arc: a feedback arc carries them as attributes, an optimal
+    trajectory's arc is that tuple."""
+    return (arc.t0, arc.t1, arc.u) if hasattr(arc, "t0") else tuple(arc)
+
+
 def _interval_means(arcs: Any, edges: np.ndarray) -> np.ndarray:
     """Exact mean of a piecewise-constant control over each interval between ``edges``."""
     out = np.zeros(edges.size - 1)
     for arc in arcs:
-        # Feedback arcs carry t0, t1, u; an optimal trajectory's are (t0, t1, u) tuples.
-        t0, t1, u = (arc.t0, arc.t1, arc.u) if hasattr(arc, "t0") else arc
+        t0, t1, u = _arc(arc)
         lo = np.clip(edges[:-1], t0, t1)
         hi = np.clip(edges[1:], t0, t1)
         out += (hi - lo) * float(u)
