@@ -332,10 +332,16 @@ def ms_halved_step_change(
     layout = layout_for(solution.durations, h / 2)
     controls = np.asarray(solution.arc_controls, dtype=float)
     states = node_states(problem, controls, solution.durations, layout, stages, solution.nodes)
-    d, _, status, _, _, violation, _ = solve_in_box_ms(
-        problem, controls, np.asarray(solution.durations, dtype=float), states, layout, stages,
-        None, 0.01 * search_tol, MS_MAX_ITER,
-    )  # fmt: skip
-    if status not in IPOPT_OK or violation > MS_ACCURATE:
-        return math.nan
-    return abs(float(np.sum(d)) - solution.tf)
+    durations = np.asarray(solution.durations, dtype=float)
+    for from_solution in (True, False):
+        # The answer is a solution of the halved grid's problem to within its discretisation
+        # error: started as such, IPOPT stays there (on bm_b1.5_low, 17 arcs over 13.2 s, 4
+        # iterations against 24 with the adaptive barrier, each with an exact Hessian over
+        # every segment); the adaptive barrier is the fallback, as in the accurate solve.
+        d, _, status, _, _, violation, _ = solve_in_box_ms(
+            problem, controls, durations, states, layout, stages, None, 0.01 * search_tol,
+            MS_MAX_ITER, from_solution=from_solution,
+        )  # fmt: skip
+        if status in IPOPT_OK and violation <= MS_ACCURATE:
+            return abs(float(np.sum(d)) - solution.tf)
+    return math.nan
