@@ -33,7 +33,6 @@ from .flow import (
     arc_states,
     steps_for,
     sto_gradient,
-    sto_hessian,
 )
 from .kkt import kkt_newton
 from .multiple_shooting import (
@@ -447,43 +446,27 @@ def _polish(
     )
     s.iterations += it
     s.notes.append(f"Newton polish {nstatus} in {it} iteration(s)")
+    d_chord, nu_chord = d_new, nu_new
+    if nstatus != "converged" and (float(np.sum(s.d_sol)) > ms_horizon or s.nu.size > 1):
+        # Long horizon, or a target of several conditions such as a point (the final state's
+        # sensitivity to the durations, 1e4 and more on the acrobot, lifts the single flow's
+        # round-off in g above Newton's tolerance): multiple shooting first. Newton with the
+        # accurate Hessian from the chord's iterate, which costs as much as the multiple
+        # shooting's Newton, stalled wherever the chord did on the long suite.
+        d_new, nu_new, hess, nstatus = _polish_ms(
+            problem, s, fine, h_max, stages, tol, search_tol, max_iter
+        )
+        if s.status == "converged_ms":
+            return hess
     if nstatus != "converged":
         # The search grid's optimum can lie outside the chord iteration's reach (its tf
         # error reaches ~1e-4 s on long arcs): Newton again with the accurate Hessian from
         # the chord's last iterate, then, failing that, IPOPT on the accurate grid + Newton.
         d_new, nu_new, hess, it, _, _, nstatus = kkt_newton(
-            problem, s.controls, d_new, nu_new, fine, stages, tol=tol
+            problem, s.controls, d_chord, nu_chord, fine, stages, tol=tol
         )
         s.iterations += it
         s.notes.append(f"Newton with the accurate Hessian {nstatus} in {it} iteration(s)")
-    if nstatus != "converged" and (float(np.sum(s.d_sol)) > ms_horizon or s.nu.size > 1):
-        # Long horizon, or a target of several conditions such as a point (the final state's
-        # sensitivity to the durations, 1e4 and more on the acrobot, lifts the single flow's
-        # round-off in g above Newton's tolerance):
-        # IPOPT on the accurate grid by multiple shooting, from the search's nodes (no trust
-        # box: the search's solution is already in the basin), first as a start at a
-        # solution, then with the adaptive barrier.
-        layout = layout_for(s.d_sol, h_max)
-        states = node_states(problem, s.controls, s.d_sol, layout, stages, s.nodes())
-        for from_solution in (True, False):
-            d_re, nu_re, re_status, it, _, violation, nodes = solve_in_box_ms(
-                problem, s.controls, s.d_sol, states, layout, stages, None, 0.01 * search_tol,
-                max_iter, from_solution=from_solution,
-            )  # fmt: skip
-            s.iterations += it
-            if re_status in IPOPT_OK:
-                break
-        d_new, nu_new, hess, it, _, _, nstatus = kkt_newton(
-            problem, s.controls, d_re, nu_re, fine, stages, tol=tol
-        )
-        s.iterations += it
-        s.notes.append(f"multiple shooting on the accurate grid ({re_status}): Newton {nstatus}")
-        if nstatus != "converged" and re_status in IPOPT_OK and violation <= MS_ACCURATE:
-            # The single flow from z0 cannot resolve g to the Newton tolerance over this
-            # horizon; the multiple-shooting solution on the accurate grid is the answer.
-            s.d_sol, s.nu, s.steps, s.status = d_re, nu_re, fine, "converged_ms"
-            s.layout, s.states, s.ms_violation = layout, nodes, violation
-            return sto_hessian(problem, s.controls, d_re, nu_re, fine, stages)
     if nstatus != "converged":
         d_re, nu_re, re_status, it, *_ = _solve_in_box(
             problem, s.controls, s.d_sol, fine, stages, trust, search_tol, max_iter
@@ -500,6 +483,47 @@ def _polish(
         return hess
     s.status = f"polish_{nstatus}"
     return None
+
+
+def _polish_ms(
+    problem: Problem,
+    s: _Rounds,
+    fine: tuple[int, ...],
+    h_max: float,
+    stages: int,
+    tol: float,
+    search_tol: float,
+    max_iter: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
+    """IPOPT on the accurate grid by multiple shooting from the search's nodes (no trust box:
+    the search's solution is already in the basin), first as a start at a solution, then
+    with the adaptive barrier; then Newton from its solution.
+
+    Returns Newton's ``d, nu, H, status``. Where Newton stalls but the multiple-shooting
+    solution is accurate (:data:`MS_ACCURATE`), that solution is the answer: ``s`` holds it,
+    with the status ``"converged_ms"``, and ``H`` is Newton's Hessian, evaluated at it.
+    """
+    layout = layout_for(s.d_sol, h_max)
+    states = node_states(problem, s.controls, s.d_sol, layout, stages, s.nodes())
+    for from_solution in (True, False):
+        d_re, nu_re, re_status, it, _, violation, nodes = solve_in_box_ms(
+            problem, s.controls, s.d_sol, states, layout, stages, None, 0.01 * search_tol,
+            max_iter, from_solution=from_solution,
+        )  # fmt: skip
+        s.iterations += it
+        if re_status in IPOPT_OK:
+            break
+    d_new, nu_new, hess, it, _, _, nstatus = kkt_newton(
+        problem, s.controls, d_re, nu_re, fine, stages, tol=tol
+    )
+    s.iterations += it
+    s.notes.append(f"multiple shooting on the accurate grid ({re_status}): Newton {nstatus}")
+    if nstatus != "converged" and re_status in IPOPT_OK and violation <= MS_ACCURATE:
+        # The single flow from z0 cannot resolve g to the Newton tolerance over this
+        # horizon; the multiple-shooting solution on the accurate grid is the answer.
+        s.d_sol, s.nu, s.steps, s.status = d_re, nu_re, fine, "converged_ms"
+        s.layout, s.states, s.ms_violation = layout, nodes, violation
+    return d_new, nu_new, hess, nstatus
 
 
 def _solution(
