@@ -243,6 +243,51 @@ def test_the_early_polish_is_kept_only_for_the_final_best():
     assert clock.times["search"] == pytest.approx(1.0 - early.seconds)
 
 
+def test_the_polish_memo_computes_each_attempt_and_repair_once():
+    """A polish repeated on the same entry and nodes (the early polish dropped after its
+    repair, then the final one) gets the first computation's fields and notes, and its stage
+    times move out of the search's wait; a new entry or new nodes compute again."""
+    from acrobot_ocp.optimal.polish import PolishMemo
+
+    entry = {"tf": 2.0, "signature": "+-", "arc_controls": [1.0, -1.0], "switch_times": [1.0],
+             "durations": [1.0, 1.0], "nu": [0.5], "sources": ["a"]}  # fmt: skip
+    nodes = (np.array([0.5]), np.array([[0.0, 1.0, 2.0, 3.0]]))
+    calls = []
+
+    def work(clock, notes):
+        calls.append(1)
+        clock.add("switching_time", 0.25)
+        notes.append("polished")
+        return {"sto": len(calls)}
+
+    memo, clock, notes = PolishMemo(), Stopwatch(), []
+    clock.add("search", 1.0)
+    assert memo.attempt(entry, nodes, work, clock, notes) == {"sto": 1}
+    assert clock.times == {"search": 1.0, "switching_time": 0.25}
+    again = memo.attempt(dict(entry), (nodes[0].copy(), nodes[1].copy()), work, clock, notes)
+    assert again == {"sto": 1} and len(calls) == 1 and notes == ["polished", "polished"]
+    assert clock.times == {"search": 0.75, "switching_time": 0.5}
+    moved = (nodes[0], nodes[1] + 1e-15)
+    assert memo.attempt(entry, moved, work, clock, notes) == {"sto": 2}
+    assert memo.attempt({**entry, "tf": 2.1}, nodes, work, clock, notes) == {"sto": 3}
+
+    solved = []
+
+    class Run:
+        lost = None
+
+        def __call__(self, jobs, on_drain=None):
+            solved.extend(jobs)
+            return [sum(job[1]) for job in jobs]
+
+    run = memo.remembered(Run())
+    jobs = [([1.0, -1.0], [0.5, 0.7], None), ([1.0, -1.0, 1.0], [0.2, 0.3, 0.4], None)]
+    assert run(jobs) == [1.2, pytest.approx(0.9)]
+    assert run([jobs[1], ([-1.0], [2.0], None), jobs[0]]) == [pytest.approx(0.9), 2.0, 1.2]
+    assert [job[1] for job in solved] == [[0.5, 0.7], [0.2, 0.3, 0.4], [2.0]]
+    assert run.lost is None
+
+
 class _DrainingSerial(Serial):
     """Serial, with a search map that reports the drain before its last job: the early
     polish then always runs, on the optimum of every start but the last."""

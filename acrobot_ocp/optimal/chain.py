@@ -4,8 +4,9 @@
 2. collect the starts (:func:`~acrobot_ocp.optimal.starts.collect_starts`);
 3. explore: the multi-start search into an archive of optima
    (:func:`~acrobot_ocp.optimal.search.explore`);
-4. polish the best optimum: accurate switching times, indirect shooting, dense samples and
-   the second-order check, with a repair when ``lam4`` has the wrong sign inside an arc;
+4. polish the best optimum (:func:`~acrobot_ocp.optimal.polish.polish_best`): accurate
+   switching times, indirect shooting, dense samples and the second-order check, with a
+   repair when ``lam4`` has the wrong sign inside an arc;
 5. the answer and its status, never slower than the feedback law
    (:func:`~acrobot_ocp.optimal.answer.choose_answer`);
 6. final checks: Pontryagin verification and the step-doubling check;
@@ -30,23 +31,11 @@ from ..parallel import Executor, Serial, default_processes, executor_for
 from ..pmp import PMPReport, verify
 from ..problem import Problem
 from .answer import Answer, Polished, choose_answer
-from .flow import H_COARSE, H_FINE, STAGES, sto_hessian
-from .indirect import costate_from_multiplier, shoot_indirect, shoot_indirect_ms
-from .multiple_shooting import (
-    MS_HORIZON,
-    Layout,
-    layout_for,
-    ms_halved_step_change,
-    node_states,
-)
-from .result import (
-    IndirectSolution,
-    OptimalResult,
-    SwitchingTimeSolution,
-    signature,
-)
-from .search import Archive, SearchSettings, StartSolver, explore, repairs
-from .second_order import dense_trajectory, second_order_check
+from .flow import H_COARSE, H_FINE
+from .multiple_shooting import ms_halved_step_change
+from .polish import ENTRY_DATA, PolishMemo, ms_horizon, polish_best
+from .result import OptimalResult, signature
+from .search import Archive, SearchSettings, explore
 from .starts import Starts, collect_starts
 from .switching import solve_switching_times
 from .timing import Stopwatch, timed
@@ -204,8 +193,10 @@ def _search_and_polish(
     """The search, the polish of its best optimum (begun while its last start runs, see
     :class:`_EarlyPolish`) and the notes of both."""
 
+    memo = PolishMemo()
+
     def polish(archive: Archive, timer: Stopwatch, log: list[str]) -> Polished:
-        return _polish_best(problem, direct, archive, starts, settings, checks, timer, log)
+        return polish_best(problem, direct, archive, starts, settings, checks, timer, log, memo)
 
     early = _EarlyPolish(polish)
     with clock("search"):
@@ -214,29 +205,13 @@ def _search_and_polish(
     return archive, early.take(archive, clock, notes) or polish(archive, clock, notes), notes
 
 
-def _ms_horizon(problem: Problem, starts: Starts) -> float:
-    """The horizon above which a switching-time solve shoots multiply: ``0`` (always) for a
-    long swing-up, one whose feedback and direct final times both exceed ``MS_HORIZON``, and
-    for a balance target (the upright point or the catch set), else ``inf`` (never).
-
-    A flow into the upright equilibrium is unstable at any horizon: on Table I case 2 to the
-    catch set (5.6 s) a shift of one switch moves the final state by 600 to 5500 times as
-    much. Deciding per problem, not per start, keeps every start of one problem on the same
-    method.
-    """
-    if problem.terminal_set.kind != "energy":
-        return 0.0
-    known = [t for t in (starts.tf_feedback, starts.tf_direct) if math.isfinite(t)]
-    return 0.0 if known and min(known) > MS_HORIZON else math.inf
-
-
 def _search_settings(problem: Problem, settings: RefineOptions, starts: Starts) -> SearchSettings:
     rounds = settings.max_rounds
     return SearchSettings(
         seed=settings.seed, n_starts=settings.n_starts, max_arcs=settings.max_arcs,
         max_rounds=(0 if starts.from_field else 3) if rounds is None else rounds,
         explore_margin=settings.explore_margin, neighbours=settings.neighbours,
-        h_max=settings.h_max, h_search=settings.h_search, ms_horizon=_ms_horizon(problem, starts),
+        h_max=settings.h_max, h_search=settings.h_search, ms_horizon=ms_horizon(problem, starts),
     )  # fmt: skip
 
 
@@ -277,7 +252,7 @@ class _EarlyPolish:
         best = archive.best()
         if self.polished is None or best is None or self.entry is None:
             return None
-        same = all(best[k] == self.entry[k] for k in _ENTRY_DATA)
+        same = all(best[k] == self.entry[k] for k in ENTRY_DATA)
         nodes, known = archive.nodes_of(best), self.nodes
         if not (same and _same_nodes(nodes, known)):
             return None
@@ -289,142 +264,11 @@ class _EarlyPolish:
         return self.polished
 
 
-#: What the polish reads of an archive entry.
-_ENTRY_DATA = ("tf", "signature", "arc_controls", "switch_times", "durations", "nu")
-
-
 def _same_nodes(a: Any, b: Any) -> bool:
     """Whether two node anchors (times, states), or their absence, are the same to the bit."""
     if a is None or b is None:
         return a is b
     return all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
-
-
-def _polish_best(
-    problem: Problem,
-    direct: Any,
-    archive: Archive,
-    starts: Starts,
-    settings: RefineOptions,
-    checks: Executor,
-    clock: Stopwatch,
-    notes: list[str],
-) -> Polished:
-    """Accurate switching times, indirect shooting (beside the second-order Hessian), dense
-    samples and the second-order check of the best optimum; where ``lam4`` has the wrong sign
-    inside an arc, an opposite arc is inserted and the new best polished (3 attempts)."""
-    out = Polished()
-    for _attempt in range(3):
-        out.best = best = archive.best()
-        if best is None:
-            break
-        with clock("switching_time"):
-            out.sto = sto = solve_switching_times(
-                problem, best["arc_controls"], best["durations"], h_max=settings.h_max,
-                h_search=settings.h_search, tol=settings.tol, nu=best["nu"],
-                ms_horizon=_ms_horizon(problem, starts), anchors=archive.nodes_of(best),
-            )  # fmt: skip
-        if not sto.success:
-            notes.append(f"accurate switching-time solve failed: {sto.message}")
-            break
-        ms_nodes = _ms_nodes(problem, sto, starts)
-        with clock("indirect"):
-            lam0_guess, _ = costate_from_multiplier(problem, sto)
-            shoot = partial(_shoot, problem, sto, lam0_guess, direct, starts, settings, notes)
-            if ms_nodes is None:
-                out.ind, hessian = checks.side_by_side(shoot, partial(_hessian, problem, sto))
-            else:  # the reduced Hessian comes from the multiple-shooting problem instead
-                out.ind, hessian = shoot(), None
-        with clock("second_order"):
-            lam0 = out.ind.lam0 if out.ind.success else lam0_guess
-            out.traj = traj = dense_trajectory(
-                problem, sto.arc_controls, sto.durations, lam0, h_max=settings.h_max
-            )
-            out.second = second_order_check(problem, sto, traj, hessian=hessian, ms_nodes=ms_nodes)
-        if out.second["verdict"] != "not_extremal":
-            break
-        fixes = repairs(traj)
-        if not fixes:
-            break
-        with clock("search"):
-            before = len(archive.optima)
-            task = StartSolver(
-                problem, settings.h_max, settings.h_search, _ms_horizon(problem, starts)
-            )
-            with Serial().pool(task, 1) as run:
-                archive.solve(fixes, run)
-        notes.append("lam4 had the wrong sign inside an arc: opposite arcs were inserted")
-        new_best = archive.best()
-        if len(archive.optima) == before or new_best is None or new_best["tf"] >= sto.tf - 1e-9:
-            break
-    return out
-
-
-def _shoot(
-    problem: Problem,
-    sto: SwitchingTimeSolution,
-    lam0_guess: np.ndarray,
-    direct: Any,
-    starts: Starts,
-    settings: RefineOptions,
-    notes: list[str],
-) -> IndirectSolution:
-    """Indirect shooting: by multiple shooting from the switching-time solution's nodes where
-    the problem shoots multiply (:func:`_ms_horizon`), else, or should that fail, by one flow
-    from the switching-time costate, then from the direct solution's.
-
-    A multiple-shooting extremal carries its nodes, from which the PMP check integrates
-    segment by segment: one flow converges on Spong's weak swing-up to the catch set (2.6 s),
-    but it does not resolve ``H = -1`` there better than 2.5e-7."""
-    if sto.tf > _ms_horizon(problem, starts):
-        ms = shoot_indirect_ms(
-            problem, sto.arc_controls, sto.switch_times, sto.tf, sto.nu, nodes=sto.nodes,
-            h_max=settings.h_max,
-        )  # fmt: skip
-        if ms.success:
-            return ms
-        notes.append(f"{ms.message}; one flow instead")
-    ind = shoot_indirect(
-        problem, sto.arc_controls, sto.switch_times, sto.tf, lam0_guess, sto.nu,
-        h_max=settings.h_max, steps=sto.steps,
-    )  # fmt: skip
-    structure = starts.structure
-    if not ind.success and direct is not None and structure is not None:
-        # Second initialisation: the direct solution's multiplier costates (same structure
-        # only), with nu from its terminal multiplier.
-        lam_d = np.asarray(getattr(direct, "lam_nodes", np.zeros((0, 0))), dtype=float)
-        nu_d = np.asarray(getattr(direct, "nu", sto.nu), dtype=float).reshape(-1)
-        if structure.arc_controls == sto.arc_controls and lam_d.size and nu_d.size == sto.nu.size:
-            retry = shoot_indirect(
-                problem, sto.arc_controls, sto.switch_times, sto.tf, lam_d[0], nu_d,
-                h_max=settings.h_max, steps=sto.steps,
-            )  # fmt: skip
-            notes.append(f"indirect from the switching-time costate failed ({ind.status}); "
-                         f"from the direct costates: {retry.status}")  # fmt: skip
-            if retry.success:
-                ind = retry
-    return ind
-
-
-def _ms_nodes(
-    problem: Problem, sto: SwitchingTimeSolution, starts: Starts
-) -> tuple[Layout, np.ndarray] | None:
-    """Where the solve shot multiply (:func:`_ms_horizon`), the accurate grid's segments and
-    the optimum's node states on them: its second-order check is by multiple shooting.
-
-    The states are a multiple-shooting answer's own nodes; after a single-flow polish they
-    are its flow from ``z0``, which then resolves ``g`` (anchors of a start would leave
-    defects, and the multipliers fitted to them would be wrong)."""
-    if not sto.tf > _ms_horizon(problem, starts):
-        return None
-    layout = layout_for(sto.durations, sto.h_max)
-    nodes = sto.nodes if sto.status == "converged_ms" else None
-    return layout, node_states(problem, sto.arc_controls, sto.durations, layout, STAGES, nodes)
-
-
-def _hessian(problem: Problem, sto: SwitchingTimeSolution) -> np.ndarray:
-    """The second-order check's Hessian: its costliest part, and it needs no costate."""
-    return sto_hessian(problem, list(sto.arc_controls), sto.durations, sto.nu, sto.steps, STAGES)
 
 
 def _final_checks(
