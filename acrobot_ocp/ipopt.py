@@ -120,7 +120,7 @@ def switching_time_ipopt_options(tol: float, max_iter: int) -> IpoptOptions:
 
 
 def multiple_shooting_ipopt_options(
-    tol: float, max_iter: int, *, from_solution: bool = False
+    tol: float, max_iter: int, *, from_solution: bool = False, mu_init: float = 1e-6
 ) -> IpoptOptions:
     """IPOPT options of the multiple-shooting switching-time problem: the exact Hessian (the
     node states make the problem sparse and each constraint mildly non-linear, where a
@@ -131,10 +131,13 @@ def multiple_shooting_ipopt_options(
     the accurate grid): a small monotone barrier and no push off the bounds, so that the
     first steps stay at the start. From the search's optimum of the hanging rest to the catch
     set (7.088 s, 10 arcs) the adaptive barrier's first steps reached a violation of 0.74,
-    and the solve ran to its iteration cap; this one converges.
+    and the solve ran to its iteration cap; this one converges. ``mu_init`` is that
+    barrier's start: below ``tol`` for a start that is a solution to within the tolerance
+    (the same problem on a grid of halved steps), where no bound is near and IPOPT need not
+    walk the barrier down.
     """
     opts = _common(tol, int(max_iter))
     opts.update(acceptable_tol=1e3 * tol, mu_strategy="adaptive")
     if from_solution:
-        opts.update(mu_strategy="monotone", mu_init=1e-6, bound_push=1e-8, bound_frac=1e-8)
+        opts.update(mu_strategy="monotone", mu_init=mu_init, bound_push=1e-8, bound_frac=1e-8)
     return tuple(sorted(opts.items()))

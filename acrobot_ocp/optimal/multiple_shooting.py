@@ -239,6 +239,7 @@ def solve_in_box_ms(
     max_iter: int,
     *,
     from_solution: bool = False,
+    mu_init: float = 1e-6,
 ) -> tuple[np.ndarray, np.ndarray, str, int, bool, float, np.ndarray]:
     """IPOPT on the multiple-shooting problem from ``centre`` (durations) and ``states``.
 
@@ -247,7 +248,7 @@ def solve_in_box_ms(
     plus the node states of the solution. ``trust`` bounds the durations as there (``None``:
     only ``d >= 0``); the momenta are bounded by three times the largest of the start, which
     keeps IPOPT's trial points where the fixed-step flow is accurate. ``from_solution``: the
-    start is a solution on another grid (see
+    start is a solution on another grid, ``mu_init`` the barrier's start then (see
     :func:`~acrobot_ocp.ipopt.multiple_shooting_ipopt_options`).
     """
     nx = int(problem.model.nx)
@@ -263,7 +264,7 @@ def solve_in_box_ms(
         radius = trust * (centre + 0.2 * centre.sum() / centre.size)
         lb, ub = np.maximum(centre - radius, 0.0), centre + radius
     ipopt = multiple_shooting_ipopt_options(
-        tol, min(max_iter, MS_MAX_ITER), from_solution=from_solution
+        tol, min(max_iter, MS_MAX_ITER), from_solution=from_solution, mu_init=mu_init
     )
     solver = _ms_solver(problem.model, float(problem.eps), layout, stages, ipopt)
     sol = solver(
@@ -333,14 +334,16 @@ def ms_halved_step_change(
     controls = np.asarray(solution.arc_controls, dtype=float)
     states = node_states(problem, controls, solution.durations, layout, stages, solution.nodes)
     durations = np.asarray(solution.durations, dtype=float)
-    for from_solution in (True, False):
+    tol = 0.01 * search_tol
+    for from_solution, mu_init in ((True, 0.1 * tol), (True, 1e-6), (False, 1e-6)):
         # The answer is a solution of the halved grid's problem to within its discretisation
-        # error: started as such, IPOPT stays there (on bm_b1.5_low, 17 arcs over 13.2 s, 4
-        # iterations against 24 with the adaptive barrier, each with an exact Hessian over
-        # every segment); the adaptive barrier is the fallback, as in the accurate solve.
+        # error: started as such, with the barrier already below the tolerance, IPOPT stays
+        # there (2 iterations on bm_b1_rest, 22 arcs over 19.7 s, each with an exact Hessian
+        # over every segment; 7 from a barrier at 1e-6, more with the adaptive one, which is
+        # the last fallback, as in the accurate solve).
         d, _, status, _, _, violation, _ = solve_in_box_ms(
-            problem, controls, durations, states, layout, stages, None, 0.01 * search_tol,
-            MS_MAX_ITER, from_solution=from_solution,
+            problem, controls, durations, states, layout, stages, None, tol, MS_MAX_ITER,
+            from_solution=from_solution, mu_init=mu_init,
         )  # fmt: skip
         if status in IPOPT_OK and violation <= MS_ACCURATE:
             return abs(float(np.sum(d)) - solution.tf)
