@@ -110,7 +110,7 @@ def _polish_entry(
     clock: Stopwatch,
     notes: list[str],
 ) -> dict[str, Any]:
-    """One attempt of :func:`_polish_best` on the archive entry ``best``: the fields of
+    """One attempt of :func:`polish_best` on the archive entry ``best``: the fields of
     :class:`~acrobot_ocp.optimal.answer.Polished` it sets (``sto`` alone when the accurate
     switching-time solve fails)."""
     with clock("switching_time"):
@@ -147,8 +147,8 @@ class PolishMemo:
     An early polish whose repair changed the archive under it is dropped (see
     ``chain._EarlyPolish``), and the final polish then meets the same entries and repair
     starts again: on Spong's acrobot at ``beta = 0.5`` from low energy (22.3 s, 27 arcs) that
-    repetition was a third of the chain's time. This serves it the results computed the first
-    time, so the answer is the one the repetition would have computed.
+    repetition took 59 s of the refinement's 141 s. This serves it the results computed the
+    first time, so the answer is the one the repetition would have computed.
     """
 
     attempts: dict[Any, tuple[dict[str, Any], dict[str, float], list[str]]] = field(
@@ -167,17 +167,12 @@ class PolishMemo:
         """``work(clock, notes)``, or what it gave for this entry before. A repeated attempt
         ran inside the search's wait (the early polish): its stage times move from there."""
         key = (*(_frozen(best[k]) for k in ENTRY_DATA), _frozen(nodes))
-        known = self.attempts.get(key)
-        if known is None:
+        repeated = key in self.attempts
+        if not repeated:
             watch, log = Stopwatch(), list[str]()
-            fields = work(watch, log)
-            self.attempts[key] = (fields, dict(watch.times), log)
-            repeated = False
-        else:
-            (fields, times, log), repeated = known, True
-            watch = Stopwatch()
-            watch.times = dict(times)
-        for stage, seconds in watch.times.items():
+            self.attempts[key] = (work(watch, log), dict(watch.times), log)
+        fields, times, log = self.attempts[key]
+        for stage, seconds in times.items():
             clock.add(stage, seconds)
             if repeated:
                 clock.add("search", -seconds)
@@ -228,7 +223,7 @@ def _shoot(
     notes: list[str],
 ) -> IndirectSolution:
     """Indirect shooting: by multiple shooting from the switching-time solution's nodes where
-    the problem shoots multiply (:func:`_ms_horizon`), else, or should that fail, by one flow
+    the problem shoots multiply (:func:`ms_horizon`), else, or should that fail, by one flow
     from the switching-time costate, then from the direct solution's.
 
     A multiple-shooting extremal carries its nodes, from which the PMP check integrates
@@ -267,7 +262,7 @@ def _shoot(
 def _ms_nodes(
     problem: Problem, sto: SwitchingTimeSolution, starts: Starts
 ) -> tuple[Layout, np.ndarray] | None:
-    """Where the solve shot multiply (:func:`_ms_horizon`), the accurate grid's segments and
+    """Where the solve shot multiply (:func:`ms_horizon`), the accurate grid's segments and
     the optimum's node states on them: its second-order check is by multiple shooting.
 
     The states are a multiple-shooting answer's own nodes; after a single-flow polish they
