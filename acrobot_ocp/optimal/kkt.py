@@ -24,6 +24,7 @@ def kkt_newton(
     stages: int,
     *,
     hess_steps: tuple[int, ...] | None = None,
+    hessian: np.ndarray | None = None,
     tol: float = 1e-12,
     max_iter: int = 12,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, float, float, str]:
@@ -33,15 +34,20 @@ def kkt_newton(
     ``H`` is evaluated once (on ``hess_steps``, which may be coarser: near the solution a
     Hessian with a relative error e gives a contraction factor ~e, and e ~ 2e-4 on the default
     search grid), the gradient ``A`` and ``g`` at every iterate with the accurate ``steps``.
+    ``hessian``: such a Hessian already evaluated (an earlier chord's, near ``d0``), used
+    instead.
 
     Returns ``d, nu, H, iterations, max|g|, max|stationarity|, status``.
     """
     p_controls = [float(u) for u in controls]
     d, nu = np.asarray(d0, dtype=float).copy(), np.asarray(nu0, dtype=float).copy()
     m, ng = d.size, nu.size
-    Hm = sto_hessian(
-        problem, p_controls, d, nu, steps if hess_steps is None else hess_steps, stages
-    )
+    if hessian is not None:
+        Hm = np.asarray(hessian, dtype=float)
+    else:
+        Hm = sto_hessian(
+            problem, p_controls, d, nu, steps if hess_steps is None else hess_steps, stages
+        )
 
     def residual(d: np.ndarray, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         g, A, _ = sto_gradient(problem, p_controls, d, steps, stages)

@@ -451,10 +451,10 @@ def _polish(
         # Long horizon, or a target of several conditions such as a point (the final state's
         # sensitivity to the durations, 1e4 and more on the acrobot, lifts the single flow's
         # round-off in g above Newton's tolerance): multiple shooting first. Newton with the
-        # accurate Hessian from the chord's iterate, which costs as much as the multiple
-        # shooting's Newton, stalled wherever the chord did on the long suite.
+        # accurate Hessian from the chord's iterate stalled wherever the chord did on the
+        # long suite; the Newton from the multiple-shooting solution reuses the chord's.
         d_new, nu_new, hess, nstatus = _polish_ms(
-            problem, s, fine, h_max, stages, tol, search_tol, max_iter
+            problem, s, fine, h_max, stages, tol, search_tol, max_iter, hess
         )
         if s.status == "converged_ms":
             return hess
@@ -494,14 +494,16 @@ def _polish_ms(
     tol: float,
     search_tol: float,
     max_iter: int,
+    chord_hessian: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
     """IPOPT on the accurate grid by multiple shooting from the search's nodes (no trust box:
     the search's solution is already in the basin), first as a start at a solution, then
-    with the adaptive barrier; then Newton from its solution.
+    with the adaptive barrier; then Newton from its solution, with the chord's Hessian (the
+    search grid's, at the search's solution: close enough for a chord step of this size).
 
     Returns Newton's ``d, nu, H, status``. Where Newton stalls but the multiple-shooting
     solution is accurate (:data:`MS_ACCURATE`), that solution is the answer: ``s`` holds it,
-    with the status ``"converged_ms"``, and ``H`` is Newton's Hessian, evaluated at it.
+    with the status ``"converged_ms"``.
     """
     layout = layout_for(s.d_sol, h_max)
     states = node_states(problem, s.controls, s.d_sol, layout, stages, s.nodes())
@@ -514,7 +516,7 @@ def _polish_ms(
         if re_status in IPOPT_OK:
             break
     d_new, nu_new, hess, it, _, _, nstatus = kkt_newton(
-        problem, s.controls, d_re, nu_re, fine, stages, tol=tol
+        problem, s.controls, d_re, nu_re, fine, stages, hessian=chord_hessian, tol=tol
     )
     s.iterations += it
     s.notes.append(f"multiple shooting on the accurate grid ({re_status}): Newton {nstatus}")
