@@ -234,9 +234,11 @@ def swallowing_point(point):
 
 def test_serial_interrupt_swallowed_by_a_solver_still_stops_the_sweep(tmp_path):
     out = tmp_path / "out"
-    # Ctrl-C reaches a Python process through its default handler. Twice in four full runs
-    # the pytest worker held another one here (the sweep then watches nothing, and the
-    # interrupt stops nothing); which earlier test leaves it is not known yet.
+    # Ctrl-C reaches a Python process in a terminal through its default handler. A suite run
+    # as a background job (`cmd &` in a script, as CI may) starts with SIGINT ignored, which
+    # Python and the pytest workers keep; the serial back end then has no handler to watch.
+    # A notebook test (nbclient's asyncio handler, removed) resets the default, so this test
+    # failed or passed with the order of the tests in its worker.
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         with pytest.raises(KeyboardInterrupt):
