@@ -15,7 +15,6 @@
 
 from __future__ import annotations
 
-import copy
 import math
 import multiprocessing
 import time
@@ -33,7 +32,7 @@ from ..problem import Problem
 from .answer import Answer, Polished, choose_answer
 from .flow import H_COARSE, H_FINE
 from .multiple_shooting import ms_halved_step_change
-from .polish import ENTRY_DATA, PolishMemo, ms_horizon, polish_best
+from .polish import PolishMemo, entry_key, ms_horizon, polish_best
 from .result import OptimalResult, signature
 from .search import Archive, SearchSettings, explore
 from .starts import Starts, collect_starts
@@ -224,8 +223,7 @@ class _EarlyPolish:
     the final best polished after the search, as without it."""
 
     polish: Callable[[Archive, Stopwatch, list[str]], Polished]
-    entry: dict[str, Any] | None = None
-    nodes: Any = None
+    key: Any = None  # entry_key of the best entry polished and its nodes
     polished: Polished | None = None
     clock: Stopwatch = field(default_factory=Stopwatch)
     notes: list[str] = field(default_factory=list)
@@ -236,7 +234,7 @@ class _EarlyPolish:
         best = provisional.best()
         if best is None:
             return
-        self.entry, self.nodes = copy.deepcopy(best), provisional.nodes_of(best)
+        self.key = entry_key(best, provisional.nodes_of(best))
         tried = len(provisional.tried)
         try:
             polished = self.polish(provisional, self.clock, self.notes)
@@ -250,11 +248,9 @@ class _EarlyPolish:
         """The early polish if it polished ``archive``'s best (its times and notes then
         recorded as the polish's own), else ``None``."""
         best = archive.best()
-        if self.polished is None or best is None or self.entry is None:
+        if self.polished is None or best is None:
             return None
-        same = all(best[k] == self.entry[k] for k in ENTRY_DATA)
-        nodes, known = archive.nodes_of(best), self.nodes
-        if not (same and _same_nodes(nodes, known)):
+        if entry_key(best, archive.nodes_of(best)) != self.key:
             return None
         clock.add("search", -self.seconds)  # it ran inside the search's wait
         for stage, seconds in self.clock.times.items():
@@ -262,13 +258,6 @@ class _EarlyPolish:
         notes.extend(self.notes)
         self.polished.best = best  # the archive's own entry (flagged in the local optima)
         return self.polished
-
-
-def _same_nodes(a: Any, b: Any) -> bool:
-    """Whether two node anchors (times, states), or their absence, are the same to the bit."""
-    if a is None or b is None:
-        return a is b
-    return all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
 
 
 def _final_checks(

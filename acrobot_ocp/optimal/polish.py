@@ -31,7 +31,7 @@ from .starts import Starts
 from .switching import solve_switching_times
 from .timing import Stopwatch
 
-__all__ = ["ENTRY_DATA", "PolishMemo", "ms_horizon", "polish_best"]
+__all__ = ["PolishMemo", "entry_key", "ms_horizon", "polish_best"]
 
 
 def ms_horizon(problem: Problem, starts: Starts) -> float:
@@ -51,7 +51,14 @@ def ms_horizon(problem: Problem, starts: Starts) -> float:
 
 
 #: What the polish reads of an archive entry.
-ENTRY_DATA = ("tf", "signature", "arc_controls", "switch_times", "durations", "nu")
+_ENTRY_DATA = ("tf", "signature", "arc_controls", "switch_times", "durations", "nu")
+
+
+def entry_key(entry: dict[str, Any], nodes: Any) -> tuple[Any, ...]:
+    """What a polish of the archive entry ``entry`` depends on, with its ``nodes`` (or their
+    absence), as a hashable key exact to the bit: two polishes with equal keys compute the
+    same."""
+    return (*(_frozen(entry[k]) for k in _ENTRY_DATA), _frozen(nodes))
 
 
 def polish_best(
@@ -166,7 +173,7 @@ class PolishMemo:
     ) -> dict[str, Any]:
         """``work(clock, notes)``, or what it gave for this entry before. A repeated attempt
         ran inside the search's wait (the early polish): its stage times move from there."""
-        key = (*(_frozen(best[k]) for k in ENTRY_DATA), _frozen(nodes))
+        key = entry_key(best, nodes)
         repeated = key in self.attempts
         if not repeated:
             watch, log = Stopwatch(), list[str]()
