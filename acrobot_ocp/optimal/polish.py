@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from ..options import RefineOptions
-from ..parallel import Executor, Serial
+from ..parallel import Executor
 from ..problem import Problem
 from .answer import Polished
 from .flow import STAGES, sto_hessian
@@ -74,7 +74,8 @@ def polish_best(
 ) -> Polished:
     """Accurate switching times, indirect shooting (beside the second-order Hessian), dense
     samples and the second-order check of the best optimum; where ``lam4`` has the wrong sign
-    inside an arc, an opposite arc is inserted and the new best polished (3 attempts)."""
+    inside an arc, an opposite arc is inserted and the new best polished (3 attempts); the
+    repair's starts are solved on the processes of ``checks``."""
     out = Polished()
     for _attempt in range(3):
         best = archive.best()
@@ -97,7 +98,9 @@ def polish_best(
             task = StartSolver(
                 problem, settings.h_max, settings.h_search, ms_horizon(problem, starts)
             )
-            with Serial().pool(task, 1) as run:
+            # The repair starts are independent solves, as a search round's (the same
+            # results in the same order for any number of workers).
+            with checks.pool(task, len(fixes)) as run:
                 archive.solve(fixes, memo.remembered(run))
         notes.append("lam4 had the wrong sign inside an arc: opposite arcs were inserted")
         new_best = archive.best()
