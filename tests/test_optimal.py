@@ -213,6 +213,29 @@ def test_forked_checks_give_the_serial_result(monkeypatch):
     assert set(forked.stage_times) == set(serial.stage_times)
 
 
+@pytest.mark.heavy
+def test_forked_checks_give_the_serial_result_by_multiple_shooting(monkeypatch):
+    """A long swing-up's polish shoots multiply: its second-order Hessian (that of the
+    multiple-shooting problem) runs beside the indirect shooting, with the same numbers."""
+    problem = {p.name: p for p in load_problems(["long_swingups.toml"])}["bm_b3_rest"]
+    serial = refine(problem, processes=1)
+    forks = []
+    original = ForkedProcesses.side_by_side
+
+    def spy(self, here, there, **kwargs):
+        forks.append(getattr(there, "func", there).__name__)
+        return original(self, here, there, **kwargs)
+
+    monkeypatch.setattr(ForkedProcesses, "side_by_side", spy)
+    forked = refine(problem, processes=2)
+    assert "ms_reduced_hessian" in forks, forks
+    assert forked.status == serial.status == "optimal"
+    assert forked.tf == serial.tf and np.array_equal(forked.switch_times, serial.switch_times)
+    assert forked.second_order == serial.second_order
+    assert forked.second_order["verdict"] == "strict_local_minimum"
+    assert forked.pmp.max_residual == serial.pmp.max_residual <= 1e-8
+
+
 def test_the_early_polish_is_kept_only_for_the_final_best():
     """The polish made while the search's last starts run is the answer's polish only when
     the search ends with the same best entry; its stage times then replace that wait."""

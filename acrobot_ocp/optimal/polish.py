@@ -23,7 +23,7 @@ from ..problem import Problem
 from .answer import Polished
 from .flow import STAGES, sto_hessian
 from .indirect import costate_from_multiplier, shoot_indirect, shoot_indirect_ms
-from .multiple_shooting import MS_HORIZON, Layout, layout_for, node_states
+from .multiple_shooting import MS_HORIZON, Layout, layout_for, ms_reduced_hessian, node_states
 from .result import IndirectSolution, SwitchingTimeSolution
 from .search import Archive, StartSolver, repairs
 from .second_order import dense_trajectory, second_order_check
@@ -136,16 +136,23 @@ def _polish_entry(
     with clock("indirect"):
         lam0_guess, _ = costate_from_multiplier(problem, sto)
         shoot = partial(_shoot, problem, sto, lam0_guess, direct, starts, settings, notes)
+        hessian, ms_reduced = None, None
         if ms_nodes is None:
             ind, hessian = checks.side_by_side(shoot, partial(_hessian, problem, sto))
         else:  # the reduced Hessian comes from the multiple-shooting problem instead
-            ind, hessian = shoot(), None
+            ind, ms_reduced = checks.side_by_side(
+                shoot,
+                partial(ms_reduced_hessian, problem, sto.arc_controls, sto.durations,
+                        ms_nodes[1], ms_nodes[0], STAGES),
+            )  # fmt: skip
     with clock("second_order"):
         lam0 = ind.lam0 if ind.success else lam0_guess
         traj = dense_trajectory(
             problem, sto.arc_controls, sto.durations, lam0, h_max=settings.h_max
         )
-        second = second_order_check(problem, sto, traj, hessian=hessian, ms_nodes=ms_nodes)
+        second = second_order_check(
+            problem, sto, traj, hessian=hessian, ms_nodes=ms_nodes, ms_reduced=ms_reduced
+        )
     return {"sto": sto, "ind": ind, "traj": traj, "second": second}
 
 

@@ -81,6 +81,7 @@ def second_order_check(
     eig_tol: float = 1e-9,
     hessian: np.ndarray | None = None,
     ms_nodes: tuple[Layout, np.ndarray] | None = None,
+    ms_reduced: tuple[np.ndarray, float, int, int] | None = None,
 ) -> dict[str, Any]:
     """Sufficient second-order conditions of a bang-bang extremal.
 
@@ -104,6 +105,9 @@ def second_order_check(
         Hessian is then that of the multiple-shooting problem
         (:func:`~acrobot_ocp.optimal.multiple_shooting.ms_reduced_hessian`), for a horizon
         over which the durations' Hessian loses its small eigenvalues to round-off.
+    ms_reduced : tuple, optional
+        What :func:`~acrobot_ocp.optimal.multiple_shooting.ms_reduced_hessian` gives at
+        ``ms_nodes``, when already computed.
 
     Returns
     -------
@@ -130,9 +134,11 @@ def second_order_check(
     if ms_nodes is None:
         hessian_part = _reduced_hessian(problem, sto, stages, h_hessian, hessian)
     else:
-        eig, scale, rank, dim = ms_reduced_hessian(
-            problem, sto.arc_controls, sto.durations, ms_nodes[1], ms_nodes[0], stages
-        )
+        if ms_reduced is None:
+            ms_reduced = ms_reduced_hessian(
+                problem, sto.arc_controls, sto.durations, ms_nodes[1], ms_nodes[0], stages
+            )
+        eig, scale, rank, dim = ms_reduced
         min_eig = float(eig.min()) if eig.size else math.nan
         hessian_part = {"eig": eig, "min_eig": min_eig, "scale": scale, "rank": rank,
                         "tangent_dim": dim}  # fmt: skip
