@@ -320,13 +320,14 @@ def test_strategy_registry_names_the_default_chain():
     assert all(STRATEGIES[name].name == name for name in STRATEGIES)
 
 
-@pytest.mark.parametrize("refused", [1, 2])
+@pytest.mark.parametrize("refused", [1, 2, 3])
 def test_the_homotopy_beside_its_first_stage_is_the_homotopy_in_turn(
     table1, monkeypatch, refused
 ) -> None:
-    """The later first-stage weights solved in a forked child while a weight's stage runs
-    give the attempts, and the solution, of trying the weights one after the other. The
-    first ``refused`` weights are made to fail, so that the child's branch is the one used."""
+    """The first-stage weights solved two at a time (the second of a pair in a forked
+    child) give the attempts, and the solution, of trying the weights one after the other.
+    The first ``refused`` weights are made to fail: with 1 the child's branch of the first
+    pair is the one used, with 2 the next pair's weight solved here, with 3 its child's."""
     import dataclasses
 
     from acrobot_ocp.ocp.attempt import Session
@@ -355,7 +356,7 @@ def test_the_homotopy_beside_its_first_stage_is_the_homotopy_in_turn(
     for processes in (1, 2):
         adopted.clear()
         results.append(solve_min_time(problem, traj, N=100, processes=processes))
-        assert adopted  # the branch beside the refused weight is the one used
+        assert len(adopted) == (refused + 1) // 2  # one branch adopted per refused pair
     serial, forked = results
     untimed = [
         [{k: v for k, v in a.items() if k != "time"} for a in r.stats["attempts"]]

@@ -106,12 +106,13 @@ class RegularisedHomotopy:
     """``J = tf / T_ref + rho mean(v^2)``, smooth and strictly convex in the controls.
 
     The first stage starts from the warm start with the weights of ``rho_start`` in turn
-    (the homotopy from the later weights runs beside a weight's stage, on the session's
-    executor, and is used only when that stage fails); each later stage starts from the
-    previous primal-dual point, down to ``rhos[-1]``, then the fixed-structure stage
-    (:func:`fixed_structure`). A failed step is retried from the previous stage's states and
-    controls only (the primal-dual point can be too close to the bounds for a stage that
-    moves far), then halved in ``log rho``, at most ``bisect`` times per step.
+    (two at a time: the homotopy from the second weight of a pair runs beside the first's
+    stage, on the session's executor, and is used only when that stage fails); each later
+    stage starts from the previous primal-dual point, down to ``rhos[-1]``, then the
+    fixed-structure stage (:func:`fixed_structure`). A failed step is retried from the
+    previous stage's states and controls only (the primal-dual point can be too close to the
+    bounds for a stage that moves far), then halved in ``log rho``, at most ``bisect`` times
+    per step.
     """
 
     name: str = "regularised-homotopy"
@@ -125,9 +126,10 @@ class RegularisedHomotopy:
     def _from(self, session: Session, weights: tuple[float, ...]) -> Attempt | None:
         """The homotopy from the first of ``weights`` whose cold stage IPOPT solves.
 
-        While that stage runs, the homotopy from the remaining weights runs beside it on the
-        session's executor, so a weight that fails (mostly at the iteration cap) costs no
-        more than its own stage; the result is the one of trying them in turn.
+        The weights go two at a time: while the first one's cold stage runs, the homotopy
+        from the second runs beside it on the session's executor, so a pair of weights that
+        fail (mostly at the iteration cap) costs no more than its slower stage; the result,
+        and the log of attempts, are those of trying the weights in turn.
         """
         if not weights:
             return None
@@ -139,11 +141,17 @@ class RegularisedHomotopy:
             # Built before the fork, so that the child inherits the solvers of both starts.
             session.build(session.N, session.ipopt)
             session.build(session.N, session.ipopt_warm)
-        rest = partial(session.apart, partial(self._from, session, weights[1:]))
-        out = session.executor.first_accepted(first, _solved, rest)
+        second = partial(session.apart, partial(self._from_one, session, weights[1]))
+        out = session.executor.first_accepted(first, _solved, second)
         if isinstance(out, Attempt):
             return self._continue(session, out, weights[0])
-        return session.adopt(out)
+        cold_solved, result = session.adopt(out)
+        return result if cold_solved else self._from(session, weights[2:])
+
+    def _from_one(self, session: Session, rho: float) -> tuple[bool, Attempt | None]:
+        """Whether the cold stage of weight ``rho`` solved, and the homotopy from it."""
+        a = session.run(session.N, session.g_N, rho, self.name)
+        return (True, self._continue(session, a, rho)) if _solved(a) else (False, None)
 
     def _continue(self, session: Session, prev: Attempt, rho: float) -> Attempt | None:
         """The continuation from the solved stage ``prev`` of weight ``rho``."""
