@@ -133,10 +133,9 @@ class RegularisedHomotopy:
         """
         if not weights:
             return None
-        first = partial(session.run, session.N, session.g_N, weights[0], self.name)
         if len(weights) == 1:
-            a = first()
-            return self._continue(session, a, weights[0]) if _solved(a) else None
+            return self._from_one(session, weights[0])[1]
+        first = partial(session.run, session.N, session.g_N, weights[0], self.name)
         if session.executor.processes > 1:
             # Built before the fork, so that the child inherits the solvers of both starts.
             session.build(session.N, session.ipopt)
