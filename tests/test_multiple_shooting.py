@@ -12,10 +12,12 @@ from acrobot_ocp.optimal import solve_switching_times
 from acrobot_ocp.optimal.flow import H_COARSE, STAGES, arc_states, steps_for
 from acrobot_ocp.optimal.multiple_shooting import (
     SEGMENT,
+    _chord_to_finer_grid,
     layout_for,
     ms_halved_step_change,
     node_states,
     node_times,
+    solve_in_box_ms,
 )
 from acrobot_ocp.simulate import simulate
 from acrobot_ocp.structure import structure_from_trajectory
@@ -108,6 +110,37 @@ def test_halved_steps_of_a_multiple_shooting_answer_move_tf_as_single_shooting_s
     single = abs(halved.tf - multiple.tf)
     assert change > 1e-6
     assert abs(change - single) <= 5e-3 * single
+
+
+@pytest.mark.parametrize(("h", "expected_change"), [(0.05, -7.5e-7), (0.04, 2.0e-8)])
+def test_chord_to_the_halved_grid_reaches_the_interior_point_re_solve(h, expected_change):
+    """The step-halving check of a multiple-shooting answer steps by Newton's chord, with the
+    answer grid's KKT matrix, to the halved grid's KKT point. On Table I case 1's structure
+    solved by multiple shooting on a coarse grid, the signed change of tf (to 2 digits) is
+    the one a tight IPOPT re-solve on the halved grid reaches, to 1e-12 s."""
+    problem = load_problem("table1_case1.toml")
+    fb = structure_from_trajectory(simulate(problem))
+    single = solve_switching_times(
+        problem, fb.arc_controls, fb.durations, h_max=h, ms_horizon=math.inf
+    )
+    controls, start = np.asarray(single.arc_controls), np.asarray(single.durations)
+    d, _, status, _, _, violation, nodes = solve_in_box_ms(
+        problem, controls, start, None, layout_for(start, h), STAGES, None, 1e-12, 80,
+        from_solution=True,
+    )  # fmt: skip
+    assert status == "Solve_Succeeded" and violation <= 1e-10
+    halved = layout_for(d, h / 2)
+    chord = _chord_to_finer_grid(
+        problem, controls, d, nodes, (layout_for(d, h), halved), STAGES, 1e-10
+    )
+    assert chord is not None
+    resolved, _, status, _, _, violation, _ = solve_in_box_ms(
+        problem, controls, d, nodes, halved, STAGES, None, 1e-12, 80, from_solution=True
+    )
+    assert status == "Solve_Succeeded" and violation <= 1e-10
+    change, reference = chord.sum() - d.sum(), resolved.sum() - d.sum()
+    assert reference == pytest.approx(expected_change, rel=0.05)
+    assert abs(change - reference) <= 1e-12
 
 
 @pytest.fixture(scope="module")

@@ -164,14 +164,39 @@ def _ms_solver(
 
 
 @model_cache(maxsize=64)
-def _ms_lagrangian(
-    model: ControlAffineModel, eps: float, layout: Layout, stages: int
-) -> ca.Function:
-    """``(x, p, mu) -> (dc/dx, d^2 (mu^T c)/dx^2)`` of the multiple-shooting problem."""
+def _ms_jacobian(model: ControlAffineModel, eps: float, layout: Layout, stages: int) -> ca.Function:
+    """``(x, p) -> dc/dx``: the Jacobian of the multiple-shooting problem's constraints."""
+    x, p, _, c = _ms_graph(model, eps, layout, stages)
+    return ca.Function("ms_jacobian", [x, p], [ca.jacobian(c, x)])
+
+
+@model_cache(maxsize=64)
+def _ms_hessian(model: ControlAffineModel, eps: float, layout: Layout, stages: int) -> ca.Function:
+    """``(x, p, mu) -> d^2 (mu^T c)/dx^2``: the Hessian of the multiple-shooting problem's
+    Lagrangian (its objective ``sum d`` is linear)."""
     x, p, _, c = _ms_graph(model, eps, layout, stages)
     mu = ca.MX.sym("mu", c.size1())
-    hess = ca.hessian(ca.dot(mu, c), x)[0]
-    return ca.Function("ms_lagrangian", [x, p, mu], [ca.jacobian(c, x), hess])
+    return ca.Function("ms_hessian", [x, p, mu], [ca.hessian(ca.dot(mu, c), x)[0]])
+
+
+@model_cache(maxsize=64)
+def _ms_residual(model: ControlAffineModel, eps: float, layout: Layout, stages: int) -> ca.Function:
+    """``(x, p, mu) -> (c, (dc/dx)^T mu)`` by one reverse sweep: the KKT residual's parts,
+    without the Jacobian."""
+    x, p, _, c = _ms_graph(model, eps, layout, stages)
+    mu = ca.MX.sym("mu", c.size1())
+    return ca.Function("ms_residual", [x, p, mu], [c, ca.gradient(ca.dot(mu, c), x)])
+
+
+def _ms_point(
+    problem: Problem, controls: Floats, durations: Floats, states: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The variables ``x = (d, S)``, the parameters ``p = (z0, u)`` and the objective's
+    gradient of a multiple-shooting point."""
+    d = np.asarray(durations, dtype=float)
+    x = np.concatenate([d, np.asarray(states, dtype=float).reshape(-1)])
+    p = np.concatenate([np.asarray(problem.z0, dtype=float), np.asarray(controls, dtype=float)])
+    return x, p, np.concatenate([np.ones(d.size), np.zeros(x.size - d.size)])
 
 
 def ms_reduced_hessian(
@@ -205,15 +230,11 @@ def ms_reduced_hessian(
     of this one spans one segment. The multipliers ``mu`` solve ``J^T mu = -grad (sum d)`` in
     the least-squares sense (exactly at a KKT point).
     """
-    nx = int(problem.model.nx)
-    d = np.asarray(durations, dtype=float)
-    x = np.concatenate([d, np.asarray(states, dtype=float).reshape(-1)])
-    p = np.concatenate([np.asarray(problem.z0, dtype=float), np.asarray(controls, dtype=float)])
-    fn = _ms_lagrangian(problem.model, float(problem.eps), layout, stages)
-    J = np.array(fn(x, p, np.zeros(layout.n_nodes * nx + _n_terminal(problem)))[0])
-    grad = np.concatenate([np.ones(d.size), np.zeros(x.size - d.size)])
+    model, eps = problem.model, float(problem.eps)
+    x, p, grad = _ms_point(problem, controls, durations, states)
+    J = np.array(_ms_jacobian(model, eps, layout, stages)(x, p))
     mu = np.linalg.lstsq(J.T, -grad, rcond=None)[0]
-    H = np.array(fn(x, p, mu)[1])
+    H = np.array(_ms_hessian(model, eps, layout, stages)(x, p, mu))
     _, sv, vt = np.linalg.svd(J)
     rank = int(np.sum(sv > 1e-10 * max(sv.max(initial=0.0), 1.0)))
     Z = vt[rank:].T
@@ -221,10 +242,6 @@ def ms_reduced_hessian(
     eig = np.linalg.eigvalsh(0.5 * (reduced + reduced.T)) if reduced.size else np.zeros(0)
     scale = max(float(np.max(np.abs(np.linalg.eigvalsh(0.5 * (H + H.T))))), 1e-300)
     return eig, scale, rank, int(Z.shape[1])
-
-
-def _n_terminal(problem: Problem) -> int:
-    return terminal_constraint(problem.model, problem.eps)[1]
 
 
 def solve_in_box_ms(
@@ -305,9 +322,11 @@ def ms_halved_step_change(
     """``|tf(h_max / 2) - tf|`` of a multiple-shooting answer (status ``"converged_ms"``).
 
     The answer is re-solved by multiple shooting on a grid of halved steps, from its own
-    durations and node states, and accepted by the same rule as the answer (IPOPT converged,
-    every node and terminal violation <= :data:`MS_ACCURATE`). The single flow from ``z0``
-    cannot serve here: over such a horizon it does not resolve ``g`` to that tolerance.
+    durations and node states, and accepted by the same rule as the answer (every node and
+    terminal violation <= :data:`MS_ACCURATE`, the KKT conditions met): by Newton's chord
+    with the answer grid's KKT matrix, and where that does not converge, by IPOPT. The
+    single flow from ``z0`` cannot serve here: over such a horizon it does not resolve ``g``
+    to that tolerance.
 
     Parameters
     ----------
@@ -335,6 +354,11 @@ def ms_halved_step_change(
     states = node_states(problem, controls, solution.durations, layout, stages, solution.nodes)
     durations = np.asarray(solution.durations, dtype=float)
     tol = 0.01 * search_tol
+    chord = _chord_to_finer_grid(
+        problem, controls, durations, states, (layout_for(durations, h), layout), stages, tol
+    )
+    if chord is not None:
+        return abs(float(np.sum(chord)) - solution.tf)
     for from_solution, mu_init in ((True, 0.1 * tol), (True, 1e-6), (False, 1e-6)):
         # The answer is a solution of the halved grid's problem to within its discretisation
         # error: started as such, with the barrier already below the tolerance, IPOPT stays
@@ -348,3 +372,59 @@ def ms_halved_step_change(
         if status in IPOPT_OK and violation <= MS_ACCURATE:
             return abs(float(np.sum(d)) - solution.tf)
     return math.nan
+
+
+#: Iterations of :func:`_chord_to_finer_grid` before it gives up.
+CHORD_ITERATIONS = 6
+
+
+def _chord_to_finer_grid(
+    problem: Problem,
+    controls: np.ndarray,
+    durations: np.ndarray,
+    states: np.ndarray,
+    grids: tuple[Layout, Layout],
+    stages: int,
+    tol: float,
+) -> np.ndarray | None:
+    """The durations of the KKT point of the ``(coarse, fine)`` grids' fine problem, by
+    Newton's chord iteration from the coarse problem's solution ``(durations, states)`` with
+    the coarse problem's KKT matrix; ``None`` when the iteration does not meet the answer's
+    rule (every node and terminal violation <= :data:`MS_ACCURATE`, stationarity <= ``tol``)
+    within :data:`CHORD_ITERATIONS`, or leaves ``d > 0``.
+
+    Notes
+    -----
+    The two problems differ by the integrator's discretisation error, far below the distance
+    over which the KKT matrix changes: each chord step divides the residual by the relative
+    difference of the two matrices. The iteration costs one Jacobian and one Hessian on the
+    coarse grid and a reverse sweep on the fine one per step, where an interior-point
+    re-solve evaluates the fine grid's Jacobian and Hessian at every iteration.
+    """
+    coarse, fine = grids
+    model, eps = problem.model, float(problem.eps)
+    x, p, grad = _ms_point(problem, controls, durations, states)
+    J = np.array(_ms_jacobian(model, eps, coarse, stages)(x, p))
+    mu = np.linalg.lstsq(J.T, -grad, rcond=None)[0]
+    H = np.array(_ms_hessian(model, eps, coarse, stages)(x, p, mu))
+    kkt = np.block([[H, J.T], [J, np.zeros((J.shape[0], J.shape[0]))]])
+    residual = _ms_residual(model, eps, fine, stages)
+    m = durations.size
+    for k in range(CHORD_ITERATIONS + 1):
+        c_dm, jt_mu = residual(x, p, mu)
+        c = np.array(c_dm).reshape(-1)
+        r = grad + np.array(jt_mu).reshape(-1)
+        if not (np.all(np.isfinite(c)) and np.all(np.isfinite(r))) or np.any(x[:m] <= 0.0):
+            return None
+        # The start may meet the rule already: one step at least, so that the change of tf
+        # is the fine problem's own and not the coarse solve's tolerance.
+        if k and np.max(np.abs(c)) <= MS_ACCURATE and np.max(np.abs(r)) <= tol:
+            return x[:m]
+        if k == CHORD_ITERATIONS:
+            return None
+        try:
+            step = np.linalg.solve(kkt, -np.concatenate([r, c]))
+        except np.linalg.LinAlgError:  # a degenerate KKT point: the interior point decides
+            return None
+        x, mu = x + step[: x.size], mu + step[x.size :]
+    return None
