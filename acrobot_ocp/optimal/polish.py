@@ -127,7 +127,7 @@ def _polish_entry(
         sto = solve_switching_times(
             problem, best["arc_controls"], best["durations"], h_max=settings.h_max,
             h_search=settings.h_search, tol=settings.tol, nu=best["nu"],
-            ms_horizon=ms_horizon(problem, starts), anchors=nodes,
+            ms_horizon=ms_horizon(problem, starts), anchors=nodes, executor=checks,
         )  # fmt: skip
     if not sto.success:
         notes.append(f"accurate switching-time solve failed: {sto.message}")

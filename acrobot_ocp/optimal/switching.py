@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import casadi as ca
@@ -22,6 +23,7 @@ from ..caching import model_cache
 from ..dynamics import ControlAffineModel
 from ..interrupts import check_interrupted
 from ..ipopt import IPOPT_OK, switching_time_ipopt_options
+from ..parallel import Executor, Serial
 from ..problem import Problem
 from ..terminal import terminal_constraint
 from .flow import (
@@ -137,6 +139,7 @@ def solve_switching_times(
     nu: Floats | None = None,
     ms_horizon: float = MS_HORIZON,
     anchors: tuple[np.ndarray, np.ndarray] | None = None,
+    executor: Executor | None = None,
 ) -> SwitchingTimeSolution:
     """Optimise the arc durations of a bang-bang structure for minimum time.
 
@@ -193,6 +196,12 @@ def solve_switching_times(
         samples, an earlier solution's nodes): the first multiple-shooting guess restarts the
         flow from them (:func:`~acrobot_ocp.optimal.multiple_shooting.node_states`), so that
         it stays near that trajectory instead of diverging from it.
+    executor : Executor, optional
+        Where the polish of a long horizon (or of a target of several conditions) solves its
+        multiple-shooting fallback on the accurate grid: with more than one process, in a
+        child forked beside the Newton chord that it backs up, and dropped when the chord
+        converges (default :class:`~acrobot_ocp.parallel.Serial`: after the chord, when it
+        fails). The result is the same either way.
 
     Returns
     -------
@@ -231,6 +240,7 @@ def solve_switching_times(
         hess = _polish(
             problem, s, h_max=h_max, stages=stages, tol=tol, trust=trust,
             search_tol=search_tol, max_iter=max_iter, ms_horizon=ms_horizon,
+            executor=Serial() if executor is None else executor,
         )  # fmt: skip
     return _solution(problem, s, hess, h_max=h_max, h_search=h_search, stages=stages)
 
@@ -436,28 +446,34 @@ def _polish(
     search_tol: float,
     max_iter: int,
     ms_horizon: float,
+    executor: Executor,
 ) -> np.ndarray | None:
     """Newton on the accurate grid from the search's solution, updating ``s``; returns the
     Hessian of the Lagrangian (``None`` when the polish failed)."""
     assert s.nu is not None  # set by the search or the warm start
     fine = steps_for(s.d_sol, h_max)
-    d_new, nu_new, hess, it, _, _, nstatus = kkt_newton(
-        problem, s.controls, s.d_sol, s.nu, fine, stages, hess_steps=s.steps, tol=tol
-    )
-    s.iterations += it
-    s.notes.append(f"Newton polish {nstatus} in {it} iteration(s)")
-    d_chord, nu_chord = d_new, nu_new
-    if nstatus != "converged" and (float(np.sum(s.d_sol)) > ms_horizon or s.nu.size > 1):
-        # Long horizon, or a target of several conditions such as a point (the final state's
-        # sensitivity to the durations, 1e4 and more on the acrobot, lifts the single flow's
-        # round-off in g above Newton's tolerance): multiple shooting first. Newton with the
-        # accurate Hessian from the chord's iterate stalled wherever the chord did on the
-        # long suite; the Newton from the multiple-shooting solution reuses the chord's.
-        d_new, nu_new, hess, nstatus = _polish_ms(
-            problem, s, fine, h_max, stages, tol, search_tol, max_iter, hess
+    # Long horizon, or a target of several conditions such as a point (the final state's
+    # sensitivity to the durations, 1e4 and more on the acrobot, lifts the single flow's
+    # round-off in g above Newton's tolerance): multiple shooting backs up the chord. It
+    # does not depend on the chord's outcome, so it runs beside it.
+    backed_up = float(np.sum(s.d_sol)) > ms_horizon or s.nu.size > 1
+    accurate_ms = partial(_accurate_ms, problem, s, h_max, stages, search_tol, max_iter)
+    with (executor if backed_up else Serial()).beside(accurate_ms) as later:
+        d_new, nu_new, hess, it, _, _, nstatus = kkt_newton(
+            problem, s.controls, s.d_sol, s.nu, fine, stages, hess_steps=s.steps, tol=tol
         )
-        if s.status == "converged_ms":
-            return hess
+        s.iterations += it
+        s.notes.append(f"Newton polish {nstatus} in {it} iteration(s)")
+        d_chord, nu_chord = d_new, nu_new
+        if nstatus != "converged" and backed_up:
+            # Newton with the accurate Hessian from the chord's iterate stalled wherever the
+            # chord did on the long suite; the Newton from the multiple-shooting solution
+            # reuses the chord's.
+            d_new, nu_new, hess, nstatus = _polish_ms(
+                problem, s, later.result(), fine, stages, tol, hess
+            )
+            if s.status == "converged_ms":
+                return hess
     if nstatus != "converged":
         # The search grid's optimum can lie outside the chord iteration's reach (its tf
         # error reaches ~1e-4 s on long arcs): Newton again with the accurate Hessian from
@@ -485,46 +501,67 @@ def _polish(
     return None
 
 
-def _polish_ms(
-    problem: Problem,
-    s: _Rounds,
-    fine: tuple[int, ...],
-    h_max: float,
-    stages: int,
-    tol: float,
-    search_tol: float,
-    max_iter: int,
-    chord_hessian: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
+@dataclass(frozen=True)
+class _AccurateMS:
+    """IPOPT's multiple-shooting solution on the accurate grid (see :func:`_accurate_ms`)."""
+
+    layout: Layout
+    d: np.ndarray
+    nu: np.ndarray
+    status: str
+    iterations: int
+    violation: float
+    nodes: np.ndarray
+
+
+def _accurate_ms(
+    problem: Problem, s: _Rounds, h_max: float, stages: int, search_tol: float, max_iter: int
+) -> _AccurateMS:
     """IPOPT on the accurate grid by multiple shooting from the search's nodes (no trust box:
     the search's solution is already in the basin), first as a start at a solution, then
-    with the adaptive barrier; then Newton from its solution, with the chord's Hessian (the
-    search grid's, at the search's solution: close enough for a chord step of this size).
-
-    Returns Newton's ``d, nu, H, status``. Where Newton stalls but the multiple-shooting
-    solution is accurate (:data:`MS_ACCURATE`), that solution is the answer: ``s`` holds it,
-    with the status ``"converged_ms"``.
-    """
+    with the adaptive barrier. Reads ``s``, changes nothing (it may run in a child)."""
     layout = layout_for(s.d_sol, h_max)
     states = node_states(problem, s.controls, s.d_sol, layout, stages, s.nodes())
+    iterations = 0
     for from_solution in (True, False):
         d_re, nu_re, re_status, it, _, violation, nodes = solve_in_box_ms(
             problem, s.controls, s.d_sol, states, layout, stages, None, 0.01 * search_tol,
             max_iter, from_solution=from_solution,
         )  # fmt: skip
-        s.iterations += it
+        iterations += it
         if re_status in IPOPT_OK:
             break
+    return _AccurateMS(layout, d_re, nu_re, re_status, iterations, violation, nodes)
+
+
+def _polish_ms(
+    problem: Problem,
+    s: _Rounds,
+    ms: _AccurateMS,
+    fine: tuple[int, ...],
+    stages: int,
+    tol: float,
+    chord_hessian: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
+    """Newton from the accurate multiple-shooting solution ``ms``, with the chord's Hessian
+    (the search grid's, at the search's solution: close enough for a chord step of this
+    size).
+
+    Returns Newton's ``d, nu, H, status``. Where Newton stalls but the multiple-shooting
+    solution is accurate (:data:`MS_ACCURATE`), that solution is the answer: ``s`` holds it,
+    with the status ``"converged_ms"``.
+    """
+    s.iterations += ms.iterations
     d_new, nu_new, hess, it, _, _, nstatus = kkt_newton(
-        problem, s.controls, d_re, nu_re, fine, stages, hessian=chord_hessian, tol=tol
+        problem, s.controls, ms.d, ms.nu, fine, stages, hessian=chord_hessian, tol=tol
     )
     s.iterations += it
-    s.notes.append(f"multiple shooting on the accurate grid ({re_status}): Newton {nstatus}")
-    if nstatus != "converged" and re_status in IPOPT_OK and violation <= MS_ACCURATE:
+    s.notes.append(f"multiple shooting on the accurate grid ({ms.status}): Newton {nstatus}")
+    if nstatus != "converged" and ms.status in IPOPT_OK and ms.violation <= MS_ACCURATE:
         # The single flow from z0 cannot resolve g to the Newton tolerance over this
         # horizon; the multiple-shooting solution on the accurate grid is the answer.
-        s.d_sol, s.nu, s.steps, s.status = d_re, nu_re, fine, "converged_ms"
-        s.layout, s.states, s.ms_violation = layout, nodes, violation
+        s.d_sol, s.nu, s.steps, s.status = ms.d, ms.nu, fine, "converged_ms"
+        s.layout, s.states, s.ms_violation = ms.layout, ms.nodes, ms.violation
     return d_new, nu_new, hess, nstatus
 
 
