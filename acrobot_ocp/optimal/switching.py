@@ -199,9 +199,9 @@ def solve_switching_times(
     executor : Executor, optional
         Where the polish of a long horizon (or of a target of several conditions) solves its
         multiple-shooting fallback on the accurate grid: with more than one process, in a
-        child forked beside the Newton chord that it backs up, and dropped when the chord
-        converges (default :class:`~acrobot_ocp.parallel.Serial`: after the chord, when it
-        fails). The result is the same either way.
+        child forked beside the Newton chord that it backs up, at the lowest priority, and
+        dropped when the chord converges (default :class:`~acrobot_ocp.parallel.Serial`:
+        after the chord, when it fails). The result is the same either way.
 
     Returns
     -------
@@ -455,10 +455,11 @@ def _polish(
     # Long horizon, or a target of several conditions such as a point (the final state's
     # sensitivity to the durations, 1e4 and more on the acrobot, lifts the single flow's
     # round-off in g above Newton's tolerance): multiple shooting backs up the chord. It
-    # does not depend on the chord's outcome, so it runs beside it.
+    # does not depend on the chord's outcome, so it runs beside it, on idle time only: the
+    # chord often converges, and the early polish runs while the search's last starts do.
     backed_up = float(np.sum(s.d_sol)) > ms_horizon or s.nu.size > 1
     accurate_ms = partial(_accurate_ms, problem, s, h_max, stages, search_tol, max_iter)
-    with (executor if backed_up else Serial()).beside(accurate_ms) as later:
+    with (executor if backed_up else Serial()).beside(accurate_ms, idle_only=True) as later:
         d_new, nu_new, hess, it, _, _, nstatus = kkt_newton(
             problem, s.controls, s.d_sol, s.nu, fine, stages, hess_steps=s.steps, tol=tol
         )
