@@ -241,7 +241,8 @@ def direct_to_target(problem: Problem, guess: Any, warm: Any = None, *, staged: 
     From ``warm`` (a direct solution to a nearby target) when it succeeded; else (``staged``)
     the catch set goes through the upright point (its centre, inside it) and the upright point
     through the coarse ellipsoid :data:`COARSE_LEVEL` about it, which starts from ``guess``
-    (the energy law's trajectory). Every solve keeps
+    (the energy law's trajectory). When the solve from a nearby target's solution fails,
+    it runs again from ``guess``. Every solve keeps
     ``tf <= max(TF_MAX_FACTOR * guess.tf, TF_MAX_FLOOR)``.
     """
     from .ocp import solve_min_time
@@ -258,7 +259,20 @@ def direct_to_target(problem: Problem, guess: Any, warm: Any = None, *, staged: 
         # A start inside the nearby set goes to the target from the guess directly.
         warm = None if nearby.already_reached else direct_to_target(nearby, guess, staged=further)
     start_from = warm if warm is not None and warm.success else guess
-    return solve_min_time(problem, guess=start_from, tf_max=tf_max, max_iter=DIRECT_MAX_ITER)
+    direct = solve_min_time(problem, guess=start_from, tf_max=tf_max, max_iter=DIRECT_MAX_ITER)
+    if direct.success or start_from is guess:
+        return direct
+    # A nearby target's solution can lead IPOPT astray: Table I case 1's coarse ellipsoid is
+    # reached at 4.71 s, and from it every strategy to the upright point (7.96 s) fails,
+    # while from the energy law's trajectory the homotopy converges.
+    retry = solve_min_time(problem, guess=guess, tf_max=tf_max, max_iter=DIRECT_MAX_ITER)
+    if not retry.success:
+        return direct
+    return dataclasses.replace(
+        retry,
+        message=f"{retry.message}; from the energy law's trajectory (from the nearby "
+        f"target's solution: {direct.status})",
+    )
 
 
 def optimal_manoeuvre(

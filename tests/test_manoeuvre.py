@@ -115,6 +115,35 @@ def test_weak_torque_presets_end_optimal(name, target, tmp_path):
 
 
 @pytest.mark.heavy
+def test_table1_case1_to_both_balance_targets_ends_optimal():
+    """Table I case 1 to the upright point and to the catch set. The coarse ellipsoid about the
+    point is reached at 4.71 s, and from that solution every direct strategy to the point
+    fails (the case ended ``failed`` on both targets); from the energy law's trajectory the
+    direct solve converges, and the catch set starts from its solution. Both optima are
+    strict local minima that pass the PMP check, faster than their direct solutions, the
+    point's the best known; the catch set, which holds the point, is reached earlier, and
+    the LQR balances from both."""
+    problem = _balance_case("balance_table1_case1")
+    comparison = compare_balance(
+        problem.replace(target="catch"), targets=("upright", "catch"), max_time=20.0,
+        processes=1,
+    )  # fmt: skip
+    assert comparison.status == "optimal", comparison.message
+    for man in comparison.optimal.values():
+        assert man.direct.success, man.direct.message
+        assert man.optimal.second_order["verdict"] == "strict_local_minimum"
+        assert man.tf < man.direct.tf
+        # On the target to 1e-8 at the solution's nodes; the dense trajectory, one flow from
+        # z0 over an unstable 7.9 s, ends 2.6e-6 from the point, where the LQR takes over.
+        assert man.optimal.sto.terminal_residual <= 1e-8
+        assert man.optimal.pmp.max_residual <= 1e-8, man.optimal.pmp.message
+        assert man.time_to_balance is not None and man.time_to_balance >= man.tf
+    upright, catch = comparison.optimal["upright"], comparison.optimal["catch"]
+    assert upright.tf == pytest.approx(7.9174486973, abs=1e-9)
+    assert catch.tf < upright.tf
+
+
+@pytest.mark.heavy
 def test_table1_case3_upright_is_polished_by_multiple_shooting():
     """Table I case 3 to the upright point (4 arcs, about 4.01 s). The final state moves up to
     2.6e4 times as fast as the durations, so the single flow's round-off leaves |g| near 6e-9,
