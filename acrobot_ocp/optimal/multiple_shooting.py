@@ -33,6 +33,7 @@ from .flow import STAGES, Floats, arc_flow, steps_for
 from .result import SwitchingTimeSolution
 
 __all__ = [
+    "CHORD_ITERATIONS",
     "MS_ACCURATE",
     "MS_HORIZON",
     "MS_MAX_ITER",
@@ -56,6 +57,12 @@ SEGMENT = 0.5
 #: The largest node or terminal violation of a multiple-shooting solution on the accurate grid
 #: that is accepted when Newton's single flow cannot resolve ``g`` (status ``"converged_ms"``).
 MS_ACCURATE = 1e-10
+
+#: Chord steps of the step-halving check (:func:`ms_halved_step_change`) before it leaves the
+#: halved grid's problem to IPOPT. Where the grids agree (the accurate grid of the long
+#: suite), one step reaches the residual's floor; on Table I case 1 at 0.08 s steps a step
+#: divides the residual by about 4 only.
+CHORD_ITERATIONS = 6
 
 #: IPOPT's iteration limit per multiple-shooting solve. A start in a basin converges in tens
 #: of iterations; one that wanders rarely ends at a solution, and its iterations (each with an
@@ -372,10 +379,6 @@ def ms_halved_step_change(
         if status in IPOPT_OK and violation <= MS_ACCURATE:
             return abs(float(np.sum(d)) - solution.tf)
     return math.nan
-
-
-#: Iterations of :func:`_chord_to_finer_grid` before it gives up.
-CHORD_ITERATIONS = 6
 
 
 def _chord_to_finer_grid(
