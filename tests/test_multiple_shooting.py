@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from acrobot_ocp import DoubleIntegrator, Problem, double_integrator_optimum, load_problem
+from acrobot_ocp.ipopt import IPOPT_OK
 from acrobot_ocp.optimal import solve_switching_times
 from acrobot_ocp.optimal.flow import H_COARSE, STAGES, arc_states, steps_for
 from acrobot_ocp.optimal.multiple_shooting import (
@@ -128,7 +129,7 @@ def test_chord_to_the_halved_grid_reaches_the_interior_point_re_solve(h, expecte
         problem, controls, start, None, layout_for(start, h), STAGES, None, 1e-12, 80,
         from_solution=True,
     )  # fmt: skip
-    assert status == "Solve_Succeeded" and violation <= 1e-10
+    assert status in IPOPT_OK and violation <= 1e-10
     halved = layout_for(d, h / 2)
     chord = _chord_to_finer_grid(
         problem, controls, d, nodes, (layout_for(d, h), halved), STAGES, 1e-10
@@ -137,7 +138,7 @@ def test_chord_to_the_halved_grid_reaches_the_interior_point_re_solve(h, expecte
     resolved, _, status, _, _, violation, _ = solve_in_box_ms(
         problem, controls, d, nodes, halved, STAGES, None, 1e-12, 80, from_solution=True
     )
-    assert status == "Solve_Succeeded" and violation <= 1e-10
+    assert status in IPOPT_OK and violation <= 1e-10
     change, reference = chord.sum() - d.sum(), resolved.sum() - d.sum()
     assert reference == pytest.approx(expected_change, rel=0.05)
     assert abs(change - reference) <= 1e-12
