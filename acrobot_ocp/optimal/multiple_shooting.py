@@ -38,12 +38,14 @@ __all__ = [
     "MS_HORIZON",
     "MS_MAX_ITER",
     "SEGMENT",
+    "AccurateMS",
     "Layout",
     "layout_for",
     "ms_halved_step_change",
     "ms_reduced_hessian",
     "node_states",
     "node_times",
+    "solve_accurate_ms",
     "solve_in_box_ms",
 ]
 
@@ -291,9 +293,10 @@ def solve_in_box_ms(
         tol, min(max_iter, MS_MAX_ITER), from_solution=from_solution, mu_init=mu_init
     )
     solver = _ms_solver(problem.model, float(problem.eps), layout, stages, ipopt)
+    x0, p, _ = _ms_point(problem, controls, centre, S0)
     sol = solver(
-        x0=np.concatenate([centre, S0.reshape(-1)]),
-        p=np.concatenate([problem.z0, controls]),
+        x0=x0,
+        p=p,
         lbx=np.concatenate([lb, -node_ub]),
         ubx=np.concatenate([ub, node_ub]),
         lbg=0.0,
@@ -316,6 +319,46 @@ def solve_in_box_ms(
         float(np.max(np.abs(np.array(sol["g"])))),
         x[m:].reshape(-1, nx),
     )
+
+
+@dataclass(frozen=True)
+class AccurateMS:
+    """IPOPT's multiple-shooting solution on the accurate grid (:func:`solve_accurate_ms`)."""
+
+    layout: Layout
+    d: np.ndarray
+    nu: np.ndarray
+    status: str
+    iterations: int
+    violation: float
+    nodes: np.ndarray
+
+
+def solve_accurate_ms(
+    problem: Problem,
+    controls: Floats,
+    durations: np.ndarray,
+    anchors: tuple[np.ndarray, np.ndarray] | None,
+    h_max: float,
+    stages: int,
+    tol: float,
+    max_iter: int,
+) -> AccurateMS:
+    """IPOPT on the accurate grid (steps <= ``h_max``) from a search's solution ``durations``
+    and its node states ``anchors`` (no trust box: the start is already in the basin), first
+    as a start at a solution, then with the adaptive barrier."""
+    layout = layout_for(durations, h_max)
+    states = node_states(problem, controls, durations, layout, stages, anchors)
+    iterations = 0
+    for from_solution in (True, False):
+        d, nu, status, it, _, violation, nodes = solve_in_box_ms(
+            problem, controls, durations, states, layout, stages, None, tol, max_iter,
+            from_solution=from_solution,
+        )  # fmt: skip
+        iterations += it
+        if status in IPOPT_OK:
+            break
+    return AccurateMS(layout, d, nu, status, iterations, violation, nodes)
 
 
 def ms_halved_step_change(

@@ -40,10 +40,12 @@ from .kkt import kkt_newton
 from .multiple_shooting import (
     MS_ACCURATE,
     MS_HORIZON,
+    AccurateMS,
     Layout,
     layout_for,
     node_states,
     node_times,
+    solve_accurate_ms,
     solve_in_box_ms,
 )
 from .result import SwitchingTimeSolution
@@ -197,11 +199,8 @@ def solve_switching_times(
         flow from them (:func:`~acrobot_ocp.optimal.multiple_shooting.node_states`), so that
         it stays near that trajectory instead of diverging from it.
     executor : Executor, optional
-        Where the polish of a long horizon (or of a target of several conditions) solves its
-        multiple-shooting fallback on the accurate grid: with more than one process, in a
-        child forked beside the Newton chord that it backs up, at the lowest priority, and
-        dropped when the chord converges (default :class:`~acrobot_ocp.parallel.Serial`:
-        after the chord, when it fails). The result is the same either way.
+        Runs the polish's multiple-shooting backup beside its Newton chord, at the lowest
+        priority (default :class:`~acrobot_ocp.parallel.Serial`: after a failed chord).
 
     Returns
     -------
@@ -458,7 +457,10 @@ def _polish(
     # does not depend on the chord's outcome, so it runs beside it, on idle time only: the
     # chord often converges, and the early polish runs while the search's last starts do.
     backed_up = float(np.sum(s.d_sol)) > ms_horizon or s.nu.size > 1
-    accurate_ms = partial(_accurate_ms, problem, s, h_max, stages, search_tol, max_iter)
+    accurate_ms = partial(
+        solve_accurate_ms, problem, s.controls, s.d_sol, s.nodes(), h_max, stages,
+        0.01 * search_tol, max_iter,
+    )  # fmt: skip
     with (executor if backed_up else Serial()).beside(accurate_ms, idle_only=True) as later:
         d_new, nu_new, hess, it, _, _, nstatus = kkt_newton(
             problem, s.controls, s.d_sol, s.nu, fine, stages, hess_steps=s.steps, tol=tol
@@ -502,43 +504,10 @@ def _polish(
     return None
 
 
-@dataclass(frozen=True)
-class _AccurateMS:
-    """IPOPT's multiple-shooting solution on the accurate grid (see :func:`_accurate_ms`)."""
-
-    layout: Layout
-    d: np.ndarray
-    nu: np.ndarray
-    status: str
-    iterations: int
-    violation: float
-    nodes: np.ndarray
-
-
-def _accurate_ms(
-    problem: Problem, s: _Rounds, h_max: float, stages: int, search_tol: float, max_iter: int
-) -> _AccurateMS:
-    """IPOPT on the accurate grid by multiple shooting from the search's nodes (no trust box:
-    the search's solution is already in the basin), first as a start at a solution, then
-    with the adaptive barrier. Reads ``s``, changes nothing (it may run in a child)."""
-    layout = layout_for(s.d_sol, h_max)
-    states = node_states(problem, s.controls, s.d_sol, layout, stages, s.nodes())
-    iterations = 0
-    for from_solution in (True, False):
-        d_re, nu_re, re_status, it, _, violation, nodes = solve_in_box_ms(
-            problem, s.controls, s.d_sol, states, layout, stages, None, 0.01 * search_tol,
-            max_iter, from_solution=from_solution,
-        )  # fmt: skip
-        iterations += it
-        if re_status in IPOPT_OK:
-            break
-    return _AccurateMS(layout, d_re, nu_re, re_status, iterations, violation, nodes)
-
-
 def _polish_ms(
     problem: Problem,
     s: _Rounds,
-    ms: _AccurateMS,
+    ms: AccurateMS,
     fine: tuple[int, ...],
     stages: int,
     tol: float,
